@@ -3,7 +3,10 @@ import os
 import jax
 import pytest
 
-jax.config.update("jax_enable_x64", True)
+import railjax
+
+# Before any JAX computation: float64, and two CPU devices so that the sharded paths run.
+railjax.configure(host_devices=2)
 # Notebooks executed by the suite run at reduced size.
 os.environ.setdefault("RAILJAX_SMALL", "1")
 
@@ -11,8 +14,6 @@ os.environ.setdefault("RAILJAX_SMALL", "1")
 @pytest.fixture(scope="session")
 def params():
     """The reference car (preset dumitriu2016), shared by the test modules."""
-    import railjax
-
     return railjax.load_preset("dumitriu2016")
 
 

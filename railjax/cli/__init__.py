@@ -8,6 +8,7 @@ one-line ``railjax: error: ...`` message and exit status 2.
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 
 from railjax.cli._common import ArgumentParser, CliError, emit_error
@@ -41,6 +42,11 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``railjax`` executable; returns the exit status."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    from railjax.runtime import configure
+
+    # The CLI owns its process: float64, and one XLA CPU device per core unless
+    # RAILJAX_HOST_DEVICES says otherwise (sweeps split their batch over the devices).
+    configure(host_devices=os.environ.get("RAILJAX_HOST_DEVICES") or "all")
     try:
         return int(args.run(args) or 0)
     except CliError as exc:

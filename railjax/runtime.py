@@ -1,0 +1,108 @@
+"""How railjax asks JAX for float64 and for one CPU device per core: explicitly, never on import.
+
+``import railjax`` changes nothing in the user's process. Two settings matter and are the user's
+to make, with :func:`configure` (the CLI calls it for itself):
+
+* **float64** (``jax_enable_x64``): the stiff creep terms and the statistics of small floor
+  accelerations need it. Every driver checks it (:func:`require_float64`) and says how to turn it
+  on; it can be switched on at any time before railjax's arrays are made, ``JAX_ENABLE_X64=1`` in
+  the environment does the same.
+* **host devices** (``jax_num_cpu_devices``): ``jax.vmap`` vectorises a sweep on one core; XLA
+  uses every core only when the batch is split over several CPU devices. JAX takes that number
+  only before its backends start (before the first computation); :func:`configure` warns, and
+  does nothing, when it is too late. The environment variable ``RAILJAX_HOST_DEVICES``
+  (``all`` or a count) is read by :func:`configure` when no count is passed.
+
+Example:
+    >>> import railjax
+    >>> info = railjax.configure()  # float64 on; device count left as JAX has it
+    >>> info.float64
+    True
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import warnings
+
+import jax
+
+from railjax.errors import ConfigError
+
+ENV_HOST_DEVICES = "RAILJAX_HOST_DEVICES"
+
+
+@dataclasses.dataclass(frozen=True)
+class RuntimeInfo:
+    """What :func:`configure` left in force.
+
+    Attributes:
+        float64: ``jax_enable_x64`` is on.
+        devices: number of local devices JAX uses (CPU devices on a CPU host).
+        requested_devices: the count asked for, or ``None``.
+    """
+
+    float64: bool
+    devices: int
+    requested_devices: int | None
+
+
+def _resolve_count(host_devices: int | str | None) -> int | None:
+    if host_devices is None:
+        host_devices = os.environ.get(ENV_HOST_DEVICES) or None
+    if host_devices is None:
+        return None
+    if isinstance(host_devices, str):
+        text = host_devices.strip().lower()
+        if text == "all":
+            return os.cpu_count() or 1
+        try:
+            host_devices = int(text)
+        except ValueError:
+            raise ConfigError(f"host_devices must be 'all' or a count, got {text!r}") from None
+    if isinstance(host_devices, bool) or not isinstance(host_devices, int) or host_devices < 1:
+        raise ConfigError(f"host_devices must be 'all' or a count >= 1, got {host_devices!r}")
+    return host_devices
+
+
+def configure(*, host_devices: int | str | None = None, float64: bool = True) -> RuntimeInfo:
+    """Turn on float64 and, if asked, split the CPU into ``host_devices`` XLA devices.
+
+    Args:
+        host_devices: ``"all"`` (one device per core), a count, or ``None`` to read
+            ``RAILJAX_HOST_DEVICES`` (unset: leave JAX's default, one CPU device). Only takes
+            effect before JAX's first computation; afterwards a :class:`RuntimeWarning` says so.
+        float64: enable ``jax_enable_x64`` (railjax's drivers require it).
+
+    Returns:
+        :class:`RuntimeInfo` with the settings now in force.
+    """
+    count = _resolve_count(host_devices)
+    if float64:
+        jax.config.update("jax_enable_x64", True)
+    if count is not None and jax.config.jax_num_cpu_devices != count:
+        try:
+            jax.config.update("jax_num_cpu_devices", count)
+        except RuntimeError:
+            warnings.warn(
+                f"railjax.configure(host_devices={count}) came after JAX started its backends, "
+                f"so sweeps run on {jax.local_device_count()} device(s): call it right after "
+                "import, before any JAX computation",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+    return RuntimeInfo(
+        float64=bool(jax.config.jax_enable_x64),
+        devices=jax.local_device_count(),
+        requested_devices=count,
+    )
+
+
+def require_float64() -> None:
+    """Raise :class:`ConfigError` unless float64 is on (called by every driver)."""
+    if not jax.config.jax_enable_x64:
+        raise ConfigError(
+            "railjax needs float64: call railjax.configure() (or set JAX_ENABLE_X64=1) "
+            "before building parameters"
+        )
