@@ -21,6 +21,7 @@ import numpy as np
 import railjax
 from railjax.engine import simulate, simulate_adaptive
 from railjax.track import quality_sigma, sample_alignment
+from railjax.units import kmh_to_ms
 
 
 def main(argv=None):
@@ -32,6 +33,7 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=1)
     a = ap.parse_args(argv)
 
+    railjax.configure(host_devices="all")  # before any JAX computation
     params = railjax.load_preset()
     dist = a.lead_in_m + a.length_m
     track = sample_alignment(
@@ -48,9 +50,8 @@ def main(argv=None):
     print("|---|---|---|---|---|---|---|")
     save_m = max(a.steps)  # every step size saves on this distance grid (steps divide it)
     for v in a.speeds_kmh:
-        rate = v / 3.6 / save_m * (1 - 1e-9)
 
-        def run(h, v=v, rate=rate):
+        def run(h, v=v):
             return simulate(
                 params,
                 track,
@@ -58,7 +59,7 @@ def main(argv=None):
                 length_m=a.length_m,
                 lead_in_m=a.lead_in_m,
                 step_m=h,
-                save_rate_hz=rate,
+                save_spacing_m=save_m,
             )
 
         times = run(max(a.steps)).series.time
@@ -78,7 +79,7 @@ def main(argv=None):
             e_max = np.abs(np.abs(acc).max(0) - ref_max).max() / ref_max.min() * 100
             e_rms = np.abs(np.sqrt((acc**2).mean(0)) - ref_rms).max() / ref_rms.min() * 100
             e_inst = np.abs(acc - ref_a).max() / np.abs(ref_a).max() * 100
-            dt_ms = h / (v / 3.6) * 1e3
+            dt_ms = h / kmh_to_ms(v) * 1e3
             print(
                 f"| {v:g} | {h:g} | {dt_ms:.3f} | {e_max:.2e} | {e_rms:.2e} | {e_inst:.2e} "
                 f"| {wall:.2f} |"

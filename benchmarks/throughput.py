@@ -25,6 +25,7 @@ from railjax import conventions as cv
 from railjax.dynamics import make_vector_field, prepare
 from railjax.engine import sweep
 from railjax.track import quality_sigma, sample_alignment
+from railjax.units import kmh_to_ms
 
 
 def main(argv=None):
@@ -36,6 +37,7 @@ def main(argv=None):
     ap.add_argument("--baseline-length-m", type=float, default=60.0)
     a = ap.parse_args(argv)
 
+    railjax.configure(host_devices="all")  # before any JAX computation
     params = railjax.load_preset()
     cpu = platform.processor() or platform.machine()
     print(f"# throughput: {cpu}, {os.cpu_count()} cores, jax {jax.__version__} {jax.devices()}")
@@ -64,7 +66,7 @@ def main(argv=None):
     )
 
     # Baseline: scipy solve_ivp on one run, same vector field (jitted), shorter stretch.
-    v = a.speeds_kmh[0] / 3.6
+    v = kmh_to_ms(a.speeds_kmh[0])
     dist = a.baseline_length_m
     sigma = quality_sigma("QN2", 200.0)
     track_m = max(dist + 30.0, 100.0)

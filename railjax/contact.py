@@ -159,6 +159,32 @@ def flange_force(params, u, options):
     raise ValueError(f"flange must be 'exact' or 'smooth', got {options.flange!r}")
 
 
+def flange_on_wheels(y_flange):
+    """(..., 2) the flange reaction ``Y_sigma`` (...) split onto the wheel that flanges [N].
+
+    For ``u > 0`` wheel 1's flange meets its rail (``Y_sigma > 0``), for ``u < 0`` wheel 2's;
+    the reaction acts on the wheelset as ``-Y_sigma``, so the returned pair adds up to
+    ``Y_sigma`` and enters each wheel's lateral force with a minus sign.
+    """
+    y_flange = y_flange[..., None]
+    return jnp.concatenate([jnp.maximum(y_flange, 0.0), jnp.minimum(y_flange, 0.0)], axis=-1)
+
+
+LIFT_LOAD_FRACTION = 1e-3
+"""Y/Q divides by a load floored at this fraction of Q0: a lifted wheel reads large, not inf."""
+
+
+def derailment_quotient(params, forces: WheelsetForces):
+    """(..., 2) ``|Y / Q|`` per wheel [1], with the flange reaction on the flanging wheel.
+
+    EN 14363's derailment quotient (spec `assessment.md` §4, limit 0.8), instantaneous. ``Q`` is
+    floored at :data:`LIFT_LOAD_FRACTION` of the static load, so a lifting wheel gives a large
+    finite quotient.
+    """
+    q_floor = LIFT_LOAD_FRACTION * static_wheel_load(params)
+    return jnp.abs(forces.Y_wheel) / jnp.maximum(forces.Q, q_floor)
+
+
 def in_flange_contact(params, u):
     """(...) bool: the flange clearance is consumed, ``|u| > sigma/2`` (spec §5 flag)."""
     return jnp.abs(u) > 0.5 * params.track.clearance
@@ -177,7 +203,11 @@ class WheelsetForces:
         Tx: (..., 2) longitudinal creep forces [N].
         Ty: (..., 2) lateral creep forces in the contact plane [N].
         Y_flange: (...) flange reaction Y_sigma [N] (acts on the wheelset as -Y_sigma).
-        lateral: (...) resultant lateral force ``Y1 + Y2 - Y_flange`` [N].
+        Y_wheel: (..., 2) lateral force of the rail on each wheel [N]: tread ``Y`` plus the
+            flange reaction on the flanging wheel (wheel 1 for ``u > 0``, wheel 2 for
+            ``u < 0``); the two add up to ``lateral``. The force EN 14363's Y/Q reads.
+        lateral: (...) resultant lateral force ``Y1 + Y2 - Y_flange`` [N] (the track-shift
+            force ΣY of spec `assessment.md` §4).
         yaw_moment: (...) ``-e0 (X1 - X2)`` [N m].
         spin_moment: (...) ``-r0 (X1 + X2)`` [N m].
         xi_x: (..., 2) longitudinal creepages [1].
@@ -192,6 +222,7 @@ class WheelsetForces:
     Tx: Any
     Ty: Any
     Y_flange: Any
+    Y_wheel: Any
     lateral: Any
     yaw_moment: Any
     spin_moment: Any
@@ -350,6 +381,7 @@ def wheelset_forces(
         Tx=tx,
         Ty=ty,
         Y_flange=y_flange,
+        Y_wheel=y - flange_on_wheels(y_flange),
         lateral=y[..., 0] + y[..., 1] - y_flange,
         yaw_moment=-c.e0 * (x[..., 0] - x[..., 1]),
         spin_moment=-c.r0 * (x[..., 0] + x[..., 1]),

@@ -1,32 +1,25 @@
-"""Simulation engine: one run (:func:`simulate`) and batched sweeps (:func:`sweep`).
+"""Host drivers over the differentiable core: one run (:func:`simulate`), sweeps (:func:`sweep`).
 
-Integration is fixed-step classical Runge-Kutta (RK4) with a step fixed in *distance*,
-``step_m``: every member of a sweep, whatever its speed, takes the same number of steps over the
-same stretch of track, so batch members do equal work and none waits for another (spec: batches
-in lock-step). The time step is ``dt = step_m / speed``. The default step comes from the
-convergence study in ``benchmarks/step_convergence.py``; it is reduced automatically where the
-lowest speed of a run would bring the stiffest creep mode (rate ~ C / speed, C from the creep
-coefficients) near RK4's stability limit. An adaptive diffrax solver is available through
-:func:`simulate_adaptive` for reference runs.
+Each driver validates its input, lays out the run (:func:`railjax.plan.make_plan`), calls the
+pure core under exactly one ``jit`` and returns numpy arrays. The core is public too:
 
-Metrics are reduced inside ``jit`` while integrating (max and rms of the floor accelerations, max
-|u| per wheelset, guiding forces, flags), over the *evaluated stretch*: the leading wheelset's
-distance ``x`` in ``[lead_in_m, lead_in_m + length_m)``; the lead-in holds the track's taper and
-the start-up transient. Time series are kept only when asked, on a save grid every ``save_every``
-steps (uniform in distance, i.e. in time for one speed).
+* :func:`railjax.integrate.integrate`: one member, ``(plan, model, track, speed_kmh, y0)``;
+* :func:`sweep_members`: a batch of members whose tracks are synthesised from seeds inside the
+  computation, ``(plan, spec, model, seeds, sigmas_m, speeds_kmh)``; ``jax.grad`` of a Monte
+  Carlo objective goes through it (see README, "Gradients").
 
-A member whose state becomes non-finite, whose wheelset leaves the track (``|u|`` beyond the
-flange clearance by more than ``DERAIL_MARGIN_M``) or one of whose wheels lifts (``Q <= 0``: the
-model has no wheel-lift degree of freedom, so this is where it stops being valid, and a
-derailment risk) is marked ``diverged`` and frozen at its last state before the failure; the
-other members of a batch are unaffected. Batch axes come first.
+A sweep runs quality x speed x seed members in chunks of ``chunk_size`` through one compiled
+chunk function; on a host with several XLA devices (``railjax.configure(host_devices="all")``)
+each chunk's batch axis is split over them. The same seed gives the same realisation, scaled to
+each quality level, at every speed (common random numbers). Batch axes come first.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
-import math
+import os
+import warnings
 from collections.abc import Sequence
 
 import jax
@@ -34,332 +27,80 @@ import jax.numpy as jnp
 import numpy as np
 
 from railjax import conventions as cv
-from railjax.dynamics import PreparedModel, evaluate_model, floor_acceleration, prepare
-from railjax.options import ModelOptions
-from railjax.params import VehicleParams, validate_params
-from railjax.track import Track, quality_sigma, sample_alignment, validate_track_config
+from railjax.dynamics import PreparedModel, prepare
+from railjax.errors import ConfigError
+from railjax.integrate import (
+    POINTS,
+    STATUS_DIVERGED,
+    STATUS_FLANGE,
+    STATUS_NAMES,
+    STATUS_OK,
+    Metrics,
+    Series,
+    integrate,
+)
+from railjax.params import VehicleParams
+from railjax.plan import (
+    DEFAULT_LEAD_IN_M,
+    DEFAULT_STEP_M,
+    RunConfig,
+    RunPlan,
+    TrackSpec,
+    check_stable,
+    check_track_covers,
+    make_plan,
+)
+from railjax.reference import outputs_at, simulate_adaptive
+from railjax.runtime import require_float64
+from railjax.track import Track, quality_sigma
+from railjax.units import check_speeds_kmh
 
-DEFAULT_STEP_M = 0.05
-"""Default integration step in distance [m] (see ``benchmarks/step_convergence.py``)."""
-DEFAULT_LEAD_IN_M = 100.0
-"""Default distance [m] before the evaluated stretch: taper, train length and transient."""
-DERAIL_MARGIN_M = 0.03
-"""A run is 'diverged' once |u| exceeds the half clearance by this much [m]."""
-STABILITY_LIMIT = 1.5
-"""Largest allowed dt * (stiffest real eigenvalue) for RK4 (its limit on the real axis: 2.785)."""
-MIN_SPEED_KMH, MAX_SPEED_KMH = 10.0, 400.0
+__all__ = [
+    "DEFAULT_LEAD_IN_M",
+    "DEFAULT_SAVE_SPACING_M",
+    "DEFAULT_STEP_M",
+    "POINTS",
+    "STATUS_DIVERGED",
+    "STATUS_FLANGE",
+    "STATUS_NAMES",
+    "STATUS_OK",
+    "ConfigError",
+    "Metrics",
+    "RunConfig",
+    "RunPlan",
+    "Series",
+    "SimulationResult",
+    "SweepResult",
+    "TrackSpec",
+    "batch_sharding",
+    "make_plan",
+    "outputs_at",
+    "simulate",
+    "simulate_adaptive",
+    "simulate_many",
+    "sweep",
+    "sweep_members",
+]
 
-STATUS_OK, STATUS_FLANGE, STATUS_DIVERGED = 0, 1, 2
-STATUS_NAMES = {STATUS_OK: "ok", STATUS_FLANGE: "flange contact", STATUS_DIVERGED: "diverged"}
-
-POINTS = ("centre", "front", "rear")
-"""Floor points of the acceleration outputs: carbody centre, above bogie 1, above bogie 2."""
-
-
-class ConfigError(ValueError):
-    """An invalid run configuration (speed, length, step, rate...)."""
-
-
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class Metrics:
-    """Per-run metrics over the evaluated stretch (batch axes first).
-
-    Attributes:
-        acc_max: (..., 3) max |floor lateral acceleration| at centre, front, rear [m/s^2].
-        acc_rms: (..., 3) rms of the same [m/s^2].
-        u_max: (..., 4) max |u| per wheelset [m].
-        sum_y_max: (..., 4) max |Y_1 + Y_2 - Y_flange| per wheelset [N] (instantaneous; the
-            EN 14363 limit applies to its 2 m sliding mean).
-        y_over_q_max: (..., 4) max over both wheels of |Y / Q| per wheelset [1], with the
-            flange reaction counted on the flanging wheel.
-        q_min: (..., 4) min over both wheels of the vertical wheel load Q per wheelset [N].
-        flange_contact: (...) bool, |u| reached the half clearance.
-        diverged: (...) bool, non-finite state or derailed (the run was frozen).
-        status: (...) int, 0 ok, 1 flange contact, 2 diverged.
-    """
-
-    acc_max: jax.Array
-    acc_rms: jax.Array
-    u_max: jax.Array
-    sum_y_max: jax.Array
-    y_over_q_max: jax.Array
-    q_min: jax.Array
-    flange_contact: jax.Array
-    diverged: jax.Array
-    status: jax.Array
-
-
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class Series:
-    """Time series on the save grid (batch axes first, then ``time``).
-
-    Attributes:
-        time: (..., n) time [s].
-        distance: (..., n) distance of the leading wheelset [m].
-        acc: (..., n, 3) floor lateral acceleration at centre, front, rear [m/s^2].
-        u: (..., n, 4) wheelset displacement relative to the track [m].
-        sum_y: (..., n, 4) guiding force Y_1 + Y_2 - Y_flange per wheelset [N].
-        y: (..., n, 4, 2) lateral wheel/rail force per wheel [N], tread plus flange.
-        q: (..., n, 4, 2) vertical wheel load per wheel [N].
-        state: (..., n, 38) state.
-    """
-
-    time: jax.Array
-    distance: jax.Array
-    acc: jax.Array
-    u: jax.Array
-    sum_y: jax.Array
-    y: jax.Array
-    q: jax.Array
-    state: jax.Array
+DEFAULT_SAVE_SPACING_M = 0.25
+"""Save grid of :func:`simulate` [m]: 222 Hz at 200 km/h, 111 Hz at 100 km/h, any speed alike."""
 
 
-@dataclasses.dataclass(frozen=True)
-class RunPlan:
-    """Static layout of one run (part of the compile key).
-
-    Attributes:
-        step_m: integration step in distance [m].
-        n_saves: number of save blocks.
-        n_sub: steps per save block.
-        i_start, i_end: step indices of the evaluated stretch ``[i_start, i_end)``.
-        save: whether time series are returned.
-        options: model choices.
-        include_gravity: add ``g * roll_c`` to the floor accelerations (accelerometer reading).
-    """
-
-    step_m: float
-    n_saves: int
-    n_sub: int
-    i_start: int
-    i_end: int
-    save: bool
-    options: ModelOptions
-    include_gravity: bool = False
-
-    @property
-    def n_steps(self) -> int:
-        """Total number of integration steps."""
-        return self.n_saves * self.n_sub
-
-    @property
-    def distance_m(self) -> float:
-        """Distance travelled by the leading wheelset [m]."""
-        return self.n_steps * self.step_m
-
-
-def stiff_rate_constant(model: PreparedModel) -> jax.Array:
-    """``C`` [m/s^2] such that the stiffest creep eigenvalue is about ``C / speed`` [1/s].
-
-    From linear Kalker at the static load: the spin mode ``2 f11 r0^2 / J_yw``, the wheelset
-    lateral ``2 f22 / m_w`` and yaw ``2 f11 e0^2 / J_zw`` creep 'dampings' times speed.
-    """
-    p, patch = model.params, model.patch
-    ab = patch.a0 * patch.b0
-    f11 = patch.shear_modulus * ab * patch.c11
-    f22 = patch.shear_modulus * ab * patch.c22
-    b, c = p.bodies, p.contact
-    return jnp.maximum(
-        jnp.maximum(2 * f11 * c.r0**2 / b.J_yw, 2 * f22 / b.m_w), 2 * f11 * c.e0**2 / b.J_zw
-    )
-
-
-def stable_step_m(params: VehicleParams, speed_min: float) -> float:
-    """Largest distance step [m] within :data:`STABILITY_LIMIT` at ``speed_min`` [m/s]."""
-    c = float(stiff_rate_constant(prepare(params)))
-    return STABILITY_LIMIT * speed_min**2 / c
-
-
-def _check_speeds(speeds_kmh) -> np.ndarray:
-    v = np.atleast_1d(np.asarray(speeds_kmh, dtype=float))
-    if v.size == 0:
-        raise ConfigError("at least one speed is needed")
-    bad = v[~np.isfinite(v) | (v < MIN_SPEED_KMH) | (v > MAX_SPEED_KMH)]
-    if bad.size:
+def _config(config: RunConfig | None, overrides: dict, default: RunConfig) -> RunConfig:
+    """``config`` (or ``default``) with RunConfig fields replaced by keyword."""
+    base = default if config is None else config
+    if not isinstance(base, RunConfig):
+        raise ConfigError(f"config must be a RunConfig, got {type(base).__name__}")
+    fields = {f.name for f in dataclasses.fields(RunConfig)}
+    unknown = sorted(set(overrides) - fields)
+    if unknown:
         raise ConfigError(
-            f"speed {bad[0]:g} km/h is outside {MIN_SPEED_KMH:g}-{MAX_SPEED_KMH:g} km/h"
+            f"unknown run setting(s) {', '.join(unknown)}; "
+            f"RunConfig has {', '.join(sorted(fields))}"
         )
-    return v
-
-
-def make_plan(
-    params: VehicleParams,
-    speeds_kmh,
-    *,
-    length_m: float,
-    lead_in_m: float = DEFAULT_LEAD_IN_M,
-    step_m: float | None = None,
-    save_rate_hz: float | None = None,
-    options: ModelOptions = ModelOptions(),
-    include_gravity: bool = False,
-) -> RunPlan:
-    """Validate a run configuration and lay out its steps (raises :class:`ConfigError`).
-
-    Args:
-        params: vehicle parameters (validated here).
-        speeds_kmh: the speed or speeds that will share this plan [km/h].
-        length_m: evaluated length of track [m] (> 0).
-        lead_in_m: distance before the evaluated stretch [m] (>= 0).
-        step_m: integration step in distance [m]; default :data:`DEFAULT_STEP_M`, reduced if the
-            lowest speed needs it for stability. A given step that is unstable raises.
-        save_rate_hz: keep time series at least at this rate [Hz] for every speed (``None``: no
-            series, metrics only).
-        options: model choices.
-        include_gravity: floor accelerations as an accelerometer reads them (``+ g roll_c``).
-    """
-    validate_params(params)
-    v = _check_speeds(speeds_kmh) / 3.6
-    if not (math.isfinite(length_m) and length_m > 0):
-        raise ConfigError(f"length_m must be positive, got {length_m:g}")
-    if not (math.isfinite(lead_in_m) and lead_in_m >= 0):
-        raise ConfigError(f"lead_in_m must be non-negative, got {lead_in_m:g}")
-    limit = stable_step_m(params, float(v.min()))
-    if step_m is None:
-        step_m = min(DEFAULT_STEP_M, limit)
-    elif not (math.isfinite(step_m) and step_m > 0):
-        raise ConfigError(f"step_m must be positive, got {step_m:g}")
-    elif step_m > limit:
-        raise ConfigError(
-            f"step_m = {step_m:g} m is unstable at {v.min() * 3.6:g} km/h (limit {limit:.3g} m)"
-        )
-    if save_rate_hz is None:
-        n_sub = 1
-    else:
-        if not (math.isfinite(save_rate_hz) and save_rate_hz > 0):
-            raise ConfigError(f"save_rate_hz must be positive, got {save_rate_hz:g}")
-        # The save grid is uniform in distance: the lowest speed gets the lowest rate.
-        n_sub = max(1, int(math.floor(float(v.min()) / (save_rate_hz * step_m))))
-    i_start = int(round(lead_in_m / step_m))
-    i_end = i_start + int(round(length_m / step_m))
-    n_saves = -(-i_end // n_sub)
-    return RunPlan(
-        step_m=float(step_m),
-        n_saves=n_saves,
-        n_sub=n_sub,
-        i_start=i_start,
-        i_end=i_end,
-        save=save_rate_hz is not None,
-        options=options,
-        include_gravity=include_gravity,
-    )
-
-
-def track_length_needed(plan: RunPlan) -> float:
-    """Track length [m] a plan reads: the leading wheelset's full distance plus a margin.
-
-    The trailing wheelsets read behind the leading one, so its distance bounds them all.
-    """
-    return plan.distance_m + 10.0
-
-
-def _zero_metrics_accumulator():
-    z3, z4 = jnp.zeros(3), jnp.zeros(4)
-    return {
-        "acc_max": z3,
-        "acc_sq": z3,
-        "u_max": z4,
-        "sum_y_max": z4,
-        "yq_max": z4,
-        "q_min": jnp.full(4, jnp.inf),
-        "n_in": jnp.zeros(()),
-        "flange": jnp.zeros((), bool),
-        "diverged": jnp.zeros((), bool),
-    }
-
-
-def _run_one(plan: RunPlan, model: PreparedModel, track: Track, speed, y0):
-    """Integrate one member; returns (Metrics, Series | None). Traced: model, track, speed, y0."""
-    p = model.params
-    options = plan.options
-    dt = plan.step_m / speed
-    half_clear = 0.5 * p.track.clearance
-    derail = half_clear + DERAIL_MARGIN_M
-
-    def rhs(t, y):
-        return evaluate_model(model, track, speed, t, y, options)
-
-    def one_step(carry, k):
-        y, acc = carry
-        t = k * dt
-        ev = rhs(t, y)
-        k1 = ev.dstate
-        k2 = rhs(t + dt / 2, y + dt / 2 * k1).dstate
-        k3 = rhs(t + dt / 2, y + dt / 2 * k2).dstate
-        k4 = rhs(t + dt, y + dt * k3).dstate
-        y_new = y + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-
-        q = y[: cv.N_Q]
-        a = floor_acceleration(p, ev.ddq, q, include_gravity=plan.include_gravity)
-        f = ev.forces
-        abs_u = jnp.abs(ev.u)
-        # Lateral force on each wheel: tread contact plus the flange reaction, which acts on
-        # wheel 1 for u > 0 and on wheel 2 for u < 0 (it enters the wheelset as -Y_flange).
-        y_flange = f.Y_flange[..., None]
-        y_wheel = f.Y - jnp.concatenate(
-            [jnp.maximum(y_flange, 0.0), jnp.minimum(y_flange, 0.0)], axis=-1
-        )
-        q_floor = 1e-3 * model.patch.q0  # a lifted wheel's Y/Q is large, not inf or NaN
-        yq = jnp.max(jnp.abs(y_wheel) / jnp.maximum(f.Q, q_floor), axis=-1)
-        q_min = jnp.min(f.Q, axis=-1)
-        inside = (k >= plan.i_start) & (k < plan.i_end) & ~acc["diverged"]
-        w = inside.astype(y.dtype)
-
-        def upd_max(old, new):
-            return jnp.where(inside, jnp.maximum(old, new), old)
-
-        # A lifted wheel (Q <= 0) leaves the model's validity (no wheel-lift DOF): derailment.
-        bad = ~jnp.all(jnp.isfinite(y_new)) | jnp.any(abs_u > derail) | jnp.any(q_min <= 0.0)
-        diverged = acc["diverged"] | bad
-        acc = {
-            "acc_max": upd_max(acc["acc_max"], jnp.abs(a)),
-            "acc_sq": acc["acc_sq"] + w * a**2,
-            "u_max": upd_max(acc["u_max"], abs_u),
-            "sum_y_max": upd_max(acc["sum_y_max"], jnp.abs(f.lateral)),
-            "yq_max": upd_max(acc["yq_max"], yq),
-            "q_min": jnp.where(inside, jnp.minimum(acc["q_min"], q_min), acc["q_min"]),
-            "n_in": acc["n_in"] + w,
-            "flange": acc["flange"] | (inside & jnp.any(abs_u > half_clear)),
-            "diverged": diverged,
-        }
-        # Freeze a diverged member at its last state before the failure: its NaNs never reach
-        # the batch. (Gradients of a diverged member are not meaningful and may be NaN.)
-        y_next = jnp.where(diverged, y, y_new)
-        out = (t, a, ev.u, f.lateral, y_wheel, f.Q, y) if plan.save else None
-        return (y_next, acc), out
-
-    def block(carry, s):
-        k0 = s * plan.n_sub
-        carry, out = one_step(carry, k0)
-        if plan.n_sub > 1:
-            carry, _ = jax.lax.scan(
-                lambda c, k: (one_step(c, k)[0], None), carry, k0 + 1 + jnp.arange(plan.n_sub - 1)
-            )
-        return carry, out
-
-    carry0 = (y0, _zero_metrics_accumulator())
-    (_, acc), outs = jax.lax.scan(block, carry0, jnp.arange(plan.n_saves))
-    diverged = acc["diverged"]
-    flange = acc["flange"]
-    status = jnp.where(diverged, STATUS_DIVERGED, jnp.where(flange, STATUS_FLANGE, STATUS_OK))
-    metrics = Metrics(
-        acc_max=acc["acc_max"],
-        # A diverged member stopped accumulating: divide by the steps it did add.
-        acc_rms=jnp.sqrt(acc["acc_sq"] / jnp.maximum(acc["n_in"], 1.0)),
-        u_max=acc["u_max"],
-        sum_y_max=acc["sum_y_max"],
-        y_over_q_max=acc["yq_max"],
-        q_min=acc["q_min"],
-        flange_contact=flange,
-        diverged=diverged,
-        status=status.astype(jnp.int32),
-    )
-    if not plan.save:
-        return metrics, None
-    t, a, u, sum_y, y_w, q_w, state = outs
-    series = Series(time=t, distance=speed * t, acc=a, u=u, sum_y=sum_y, y=y_w, q=q_w, state=state)
-    return metrics, series
+    if "save_rate_hz" in overrides and "save_spacing_m" not in overrides:
+        overrides = {**overrides, "save_spacing_m": None}
+    return dataclasses.replace(base, **overrides) if overrides else base
 
 
 @dataclasses.dataclass(frozen=True)
@@ -384,37 +125,31 @@ class SimulationResult:
         return STATUS_NAMES[int(self.metrics.status)]
 
 
-@functools.partial(jax.jit, static_argnames=("plan",))
-def _simulate_jit(plan: RunPlan, model: PreparedModel, track: Track, speed, y0):
-    return _run_one(plan, model, track, speed, y0)
+# The drivers' single jit boundary: only the plan is static, so a new speed, track, parameter
+# value or initial state of the same shapes reuses the compiled program.
+_integrate_jit = jax.jit(integrate, static_argnames=("plan",))
 
 
 def simulate(
     params: VehicleParams,
     track: Track,
     speed_kmh: float,
+    config: RunConfig | None = None,
     *,
-    length_m: float,
-    lead_in_m: float = DEFAULT_LEAD_IN_M,
-    step_m: float | None = None,
-    save_rate_hz: float | None = 200.0,
-    options: ModelOptions = ModelOptions(),
-    include_gravity: bool = False,
-    initial_state: jax.Array | None = None,
+    initial_state=None,
+    **settings,
 ) -> SimulationResult:
     """Run the car over ``track`` at constant speed.
 
     Args:
         params: vehicle parameters.
-        track: alignment; must cover ``lead_in_m + length_m`` (raises otherwise).
+        track: alignment; must cover the lead-in plus the evaluated length (raises otherwise).
         speed_kmh: speed [km/h].
-        length_m: evaluated length [m] after the lead-in.
-        lead_in_m: distance [m] before the evaluated stretch (transient, excluded from metrics).
-        step_m: integration step in distance [m] (default: see :func:`make_plan`).
-        save_rate_hz: rate [Hz] of the returned time series; ``None`` for metrics only.
-        options: model choices.
-        include_gravity: floor accelerations as an accelerometer reads them.
+        config: the run (:class:`railjax.plan.RunConfig`); default: lead-in 100 m, series every
+            :data:`DEFAULT_SAVE_SPACING_M`.
         initial_state: (38,) start state; default centred at rest.
+        **settings: :class:`RunConfig` fields replacing those of ``config``, e.g.
+            ``length_m=500.0``, ``save_spacing_m=None`` (metrics only), ``save_rate_hz=100.0``.
 
     Returns:
         A :class:`SimulationResult`; its ``metrics.status`` says ok, flange contact or diverged.
@@ -422,32 +157,57 @@ def simulate(
     Example:
         >>> import jax, railjax
         >>> from railjax.track import sample_alignment
-        >>> tr = sample_alignment(jax.random.key(0), 1.1e-3, length_m=400.0, dx_m=0.25)
-        >>> r = simulate(railjax.load_preset(), tr, 200.0, length_m=200.0)  # doctest: +SKIP
+        >>> _ = railjax.configure()
+        >>> tr = sample_alignment(jax.random.key(0), 1.1e-3, length_m=120.0, dx_m=0.25)
+        >>> r = simulate(railjax.load_preset(), tr, 200.0, length_m=8.0, lead_in_m=20.0)
+        >>> r.series.acc.shape, r.status  # 28 m every 0.25 m; centre, front, rear
+        ((112, 3), 'ok')
     """
-    plan = make_plan(
-        params,
-        speed_kmh,
-        length_m=length_m,
-        lead_in_m=lead_in_m,
-        step_m=step_m,
-        save_rate_hz=save_rate_hz,
-        options=options,
-        include_gravity=include_gravity,
-    )
-    have = float(track.dx) * (track.values.shape[-1] - 1)
-    if have + 1e-9 < plan.distance_m:
-        raise ConfigError(
-            f"track covers {have:g} m but the run needs {plan.distance_m:g} m "
-            f"(lead-in {lead_in_m:g} m + length {length_m:g} m)"
+    require_float64()
+    config = _config(config, settings, RunConfig(save_spacing_m=DEFAULT_SAVE_SPACING_M))
+    plan = make_plan(config, params, speed_kmh)
+    check_track_covers(track, plan)
+    y0 = None if initial_state is None else jnp.asarray(initial_state, dtype=jnp.float64)
+    if y0 is not None and y0.shape != (cv.N_STATE,):
+        raise ConfigError(f"initial_state must have shape ({cv.N_STATE},), got {y0.shape}")
+    speed = jnp.asarray(float(check_speeds_kmh(speed_kmh)[0]))
+    metrics, series = _integrate_jit(plan, prepare(params), track, speed, y0)
+    metrics, series = jax.tree_util.tree_map(np.asarray, (metrics, series))
+    return SimulationResult(metrics=metrics, series=series, plan=plan, speed_kmh=float(speed))
+
+
+def batch_sharding():
+    """Sharding that splits a leading batch axis over all local devices (``None`` for one)."""
+    devices = jax.local_devices()
+    if len(devices) < 2:
+        return None
+    mesh = jax.sharding.Mesh(np.array(devices), ("batch",))
+    return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
+
+
+@functools.cache
+def _warn_single_device() -> None:
+    cores = os.cpu_count() or 1
+    if jax.default_backend() == "cpu" and jax.local_device_count() == 1 and cores > 1:
+        warnings.warn(
+            f"railjax sweeps run on 1 of {cores} cores: call "
+            "railjax.configure(host_devices='all') right after import (before any JAX "
+            "computation) to use them all",
+            RuntimeWarning,
+            stacklevel=3,
         )
-    y0 = jnp.zeros(cv.N_STATE) if initial_state is None else jnp.asarray(initial_state)
-    speed = jnp.asarray(float(speed_kmh) / 3.6)
-    metrics, series = _simulate_jit(plan, prepare(params), track, speed, y0)
-    metrics = jax.tree_util.tree_map(np.asarray, metrics)
-    if series is not None:
-        series = jax.tree_util.tree_map(np.asarray, series)
-    return SimulationResult(metrics=metrics, series=series, plan=plan, speed_kmh=float(speed_kmh))
+
+
+def _shard(arrays, n_members: int):
+    sharding = batch_sharding()
+    if sharding is not None and n_members % sharding.mesh.size == 0:
+        return jax.device_put(arrays, sharding)
+    return arrays
+
+
+@functools.partial(jax.jit, static_argnames=("plan",))
+def _many_jit(plan, model, tracks, speeds_kmh):
+    return jax.vmap(lambda tr, v: integrate(plan, model, tr, v))(tracks, speeds_kmh)
 
 
 def simulate_many(
@@ -456,31 +216,57 @@ def simulate_many(
     speeds_kmh: Sequence[float],
     plan: RunPlan,
 ) -> tuple[Metrics, Series | None]:
-    """Batched core: one member per (track, speed) pair, vmapped in one compiled call.
+    """Batched runs: one member per (track, speed) pair, vmapped in one compiled call.
 
-    ``tracks`` has a leading batch axis matching ``speeds_kmh``. Returns device arrays.
+    ``tracks`` has a leading batch axis matching ``speeds_kmh``; ``plan`` must be stable at the
+    lowest speed (make it with all the speeds). Returns device arrays.
     """
-    v = _check_speeds(speeds_kmh)
-    limit = stable_step_m(params, float(v.min()) / 3.6)
-    if plan.step_m > limit:
-        raise ConfigError(
-            f"the plan's step {plan.step_m:g} m is unstable at {v.min():g} km/h "
-            f"(limit {limit:.3g} m): make the plan with the lowest speed"
-        )
-    have = float(np.min(np.asarray(tracks.dx))) * (tracks.values.shape[-1] - 1)
-    if have + 1e-9 < plan.distance_m:
-        raise ConfigError(f"tracks cover {have:g} m but the plan needs {plan.distance_m:g} m")
-    speeds = jnp.asarray(v / 3.6)
-    sharding = batch_sharding()
-    if sharding is not None and speeds.shape[0] % sharding.mesh.size == 0:
-        tracks, speeds = jax.device_put((tracks, speeds), sharding)
+    require_float64()
+    v = check_speeds_kmh(speeds_kmh)
+    check_stable(plan, params, v)
+    check_track_covers(tracks, plan)
+    if tracks.values.shape[0] != v.size:
+        raise ConfigError(f"{tracks.values.shape[0]} tracks for {v.size} speeds")
+    tracks, speeds = _shard((tracks, jnp.asarray(v)), v.size)
     return _many_jit(plan, prepare(params), tracks, speeds)
 
 
-@functools.partial(jax.jit, static_argnames=("plan",))
-def _many_jit(plan, model, tracks, speeds):
-    y0 = jnp.zeros(cv.N_STATE)
-    return jax.vmap(lambda tr, v: _run_one(plan, model, tr, v, y0))(tracks, speeds)
+def sweep_members(
+    plan: RunPlan,
+    spec: TrackSpec,
+    model: PreparedModel,
+    seeds: jax.Array,
+    sigmas_m: jax.Array,
+    speeds_kmh: jax.Array,
+) -> tuple[Metrics, Series | None]:
+    """A batch of members, pure: track ``seeds[i]`` at ``sigmas_m[i]``, run at ``speeds_kmh[i]``.
+
+    Each track is ``spec.sample(jax.random.key(seed), sigma, plan.track_length_m)``, synthesised
+    inside the computation. Differentiable in ``model`` (every parameter), ``sigmas_m`` and
+    ``speeds_kmh``; ``plan`` and ``spec`` are static.
+
+    Args:
+        plan: static run layout, stable at the lowest speed (:func:`make_plan`).
+        spec: track synthesis settings.
+        model: prepared parameters (one set, shared by the members).
+        seeds: (B,) integer seeds.
+        sigmas_m: (B,) D1-band standard deviations [m].
+        speeds_kmh: (B,) speeds [km/h].
+
+    Returns:
+        ``(Metrics, Series | None)`` with a leading batch axis ``B``.
+    """
+    length = plan.track_length_m
+
+    def member(seed, sigma, speed_kmh):
+        track = spec.sample(jax.random.key(seed), sigma, length)
+        return integrate(plan, model, track, speed_kmh)
+
+    return jax.vmap(member)(seeds, sigmas_m, speeds_kmh)
+
+
+sweep_chunk = jax.jit(sweep_members, static_argnames=("plan", "spec"))
+"""``jax.jit`` of :func:`sweep_members`: the compiled chunk every :func:`sweep` runs."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -514,63 +300,50 @@ class SweepResult:
         return np.sum(self.metrics.diverged, axis=-1)
 
 
-def batch_sharding():
-    """Sharding that splits a leading batch axis over all local devices (``None`` for one).
-
-    On CPU, ``import railjax`` asks XLA for one host device per core (see ``railjax/__init__``),
-    so that sweeps run their chunks on every core: ``vmap`` alone vectorises on one core.
-    """
-    devices = jax.local_devices()
-    if len(devices) < 2:
-        return None
-    mesh = jax.sharding.Mesh(np.array(devices), ("batch",))
-    return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
-
-
-@dataclasses.dataclass(frozen=True)
-class TrackSpec:
-    """Static description of the synthesised tracks of a sweep (see ``sample_alignment``).
-
-    Attributes:
-        length_m: track length [m].
-        dx_m: grid step [m].
-        taper_m: lead-in taper [m].
-        lambda_min_m: shortest synthesised wavelength [m].
-        lambda_max_m: longest synthesised wavelength [m].
-        gaussian: Gaussian coefficients instead of deterministic amplitudes.
-    """
-
-    length_m: float
-    dx_m: float = 0.25
-    taper_m: float = 20.0
-    lambda_min_m: float = 1.0
-    lambda_max_m: float = 120.0
-    gaussian: bool = False
-
-    def sample(self, key, sigma_m) -> Track:
-        """One realisation scaled to ``sigma_m`` [m] in the D1 band."""
-        return sample_alignment(
-            key,
-            sigma_m,
-            length_m=self.length_m,
-            dx_m=self.dx_m,
-            taper_m=self.taper_m,
-            lambda_min_m=self.lambda_min_m,
-            lambda_max_m=self.lambda_max_m,
-            gaussian=self.gaussian,
-        )
+def _levels(qualities, vmax_kmh, sigmas_m) -> tuple[np.ndarray, tuple[str, ...]]:
+    """D1-band sigmas [m] and their labels, from quality names or explicit sigmas."""
+    if sigmas_m is not None:
+        sig = np.atleast_1d(np.asarray(sigmas_m, dtype=float))
+        if sig.ndim != 1 or sig.size == 0 or np.any(~np.isfinite(sig)) or np.any(sig <= 0):
+            raise ConfigError("sigmas_m must be a non-empty sequence of positive numbers [m]")
+        return sig, tuple(f"sigma={s * 1e3:g}mm" for s in sig)
+    if isinstance(qualities, str):
+        qualities = (qualities,)
+    if not qualities:
+        raise ConfigError("at least one quality level is needed")
+    sig = np.array([quality_sigma(q, vmax_kmh) for q in qualities])
+    return sig, tuple(qualities)
 
 
-@functools.partial(jax.jit, static_argnames=("plan", "spec"))
-def _sweep_chunk(plan, spec, model, seeds, sigmas, speeds):
-    """One compiled chunk: tracks generated from seeds inside, then integrated; (B,) members."""
-    y0 = jnp.zeros(cv.N_STATE)
+def _count(name: str, value) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+        raise ConfigError(f"{name} must be a whole number >= 1, got {value!r}")
+    return int(value)
 
-    def member(seed, sigma, speed):
-        track = spec.sample(jax.random.key(seed), sigma)
-        return _run_one(plan, model, track, speed, y0)
 
-    return jax.vmap(member)(seeds, sigmas, speeds)
+def _run_chunks(plan, spec, model, flat, chunk, progress) -> tuple[Metrics, Series | None]:
+    """Run the flat member arrays through :data:`sweep_chunk`, ``chunk`` at a time."""
+    total = flat[0].size
+    outs = []
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=total, unit="run", desc="sweep", leave=False)
+    try:
+        for start in range(0, total, chunk):
+            # Pad the last chunk by repeating its last member: one compiled shape for all.
+            idx = np.minimum(np.arange(start, start + chunk), total - 1)
+            args = _shard([jnp.asarray(a[idx]) for a in flat], chunk)
+            res = jax.tree_util.tree_map(np.asarray, sweep_chunk(plan, spec, model, *args))
+            n_real = min(chunk, total - start)
+            outs.append(jax.tree_util.tree_map(lambda a, n=n_real: a[:n], res))
+            if bar is not None:
+                bar.update(n_real)
+    finally:
+        if bar is not None:
+            bar.close()
+    return jax.tree_util.tree_map(lambda *a: np.concatenate(a, axis=0), *outs)
 
 
 def sweep(
@@ -582,25 +355,13 @@ def sweep(
     sigmas_m: Sequence[float] | None = None,
     n_seeds: int = 16,
     seed0: int = 0,
-    length_m: float = 1000.0,
-    lead_in_m: float = DEFAULT_LEAD_IN_M,
-    step_m: float | None = None,
-    dx_m: float = 0.25,
-    taper_m: float = 20.0,
-    lambda_min_m: float = 1.0,
-    lambda_max_m: float = 120.0,
-    gaussian: bool = False,
-    save_rate_hz: float | None = None,
-    options: ModelOptions = ModelOptions(),
-    include_gravity: bool = False,
+    config: RunConfig | None = None,
+    track: TrackSpec = TrackSpec(),
     chunk_size: int = 32,
     progress: bool = False,
+    **settings,
 ) -> SweepResult:
     """Monte Carlo sweep over track qualities x speeds x seeds through one compiled function.
-
-    Tracks are synthesised inside ``jit`` from the seeds (``jax.random.key(seed)``); the same seed
-    gives the same realisation, scaled to each quality level, at every speed. Members are run in
-    chunks of ``chunk_size`` (bounded memory; one compilation for all chunks).
 
     Args:
         params: vehicle parameters.
@@ -610,231 +371,69 @@ def sweep(
         sigmas_m: explicit D1-band standard deviations [m] instead of ``qualities``.
         n_seeds: number of track realisations.
         seed0: first seed; seeds are ``seed0 .. seed0 + n_seeds - 1``.
-        length_m: evaluated length [m].
-        lead_in_m: distance before the evaluated stretch [m].
-        step_m: integration step in distance [m].
-        dx_m: track grid step [m].
-        taper_m: lead-in taper of the tracks [m] (inside ``lead_in_m``).
-        lambda_min_m: shortest synthesised wavelength [m].
-        lambda_max_m: longest synthesised wavelength [m] (the D1 scaling holds for any band
-            that covers part of 3-25 m).
-        gaussian: Gaussian track coefficients instead of deterministic amplitudes.
-        save_rate_hz: keep time series at least at this rate [Hz]; ``None`` for metrics only.
-        options: model choices.
-        include_gravity: floor accelerations as an accelerometer reads them.
-        chunk_size: members per compiled call.
+        config: the run of every member (:class:`railjax.plan.RunConfig`; default metrics only).
+        track: how tracks are synthesised (:class:`railjax.plan.TrackSpec`).
+        chunk_size: members per compiled call (bounded memory; one compilation for all chunks;
+            rounded up to a multiple of the device count).
         progress: show a progress bar on stderr.
+        **settings: :class:`RunConfig` fields replacing those of ``config`` (``length_m=...``).
     """
-    if sigmas_m is not None:
-        sig = np.atleast_1d(np.asarray(sigmas_m, dtype=float))
-        if np.any(~np.isfinite(sig)) or np.any(sig <= 0):
-            raise ConfigError("sigmas_m must be positive")
-        labels = tuple(f"sigma={s * 1e3:g}mm" for s in sig)
-    else:
-        if not qualities:
-            raise ConfigError("at least one quality level is needed")
-        sig = np.array([quality_sigma(q, vmax_kmh) for q in qualities])
-        labels = tuple(qualities)
-    if int(n_seeds) < 1:
-        raise ConfigError(f"n_seeds must be at least 1, got {n_seeds}")
-    if int(chunk_size) < 1:
-        raise ConfigError("chunk_size must be at least 1")
-    speeds_kmh = _check_speeds(speeds_kmh)
-    plan = make_plan(
-        params,
-        speeds_kmh,
-        length_m=length_m,
-        lead_in_m=lead_in_m,
-        step_m=step_m,
-        save_rate_hz=save_rate_hz,
-        options=options,
-        include_gravity=include_gravity,
-    )
-    spec = TrackSpec(
-        length_m=float(math.ceil(track_length_needed(plan))),
-        dx_m=float(dx_m),
-        taper_m=float(taper_m),
-        lambda_min_m=float(lambda_min_m),
-        lambda_max_m=float(lambda_max_m),
-        gaussian=bool(gaussian),
-    )
-    if spec.taper_m > lead_in_m:
-        raise ConfigError(f"taper_m = {taper_m:g} m must lie inside lead_in_m = {lead_in_m:g} m")
-    validate_track_config(
-        length_m=spec.length_m,
-        dx_m=spec.dx_m,
-        taper_m=spec.taper_m,
-        lambda_min_m=spec.lambda_min_m,
-        lambda_max_m=spec.lambda_max_m,
-    )
+    require_float64()
+    config = _config(config, settings, RunConfig())
+    if not isinstance(track, TrackSpec):
+        raise ConfigError(f"track must be a TrackSpec, got {type(track).__name__}")
+    sig, labels = _levels(qualities, vmax_kmh, sigmas_m)
+    n_seeds, chunk_size = _count("n_seeds", n_seeds), _count("chunk_size", chunk_size)
+    if isinstance(seed0, bool) or not isinstance(seed0, int | np.integer):
+        raise ConfigError(f"seed0 must be an integer, got {seed0!r}")
+    speeds = check_speeds_kmh(speeds_kmh)
+    plan = make_plan(config, params, speeds)
+    track.validate(plan.track_length_m, config.lead_in_m)
+    _warn_single_device()
 
-    seeds = np.arange(int(seed0), int(seed0) + int(n_seeds))
-    nq, ns, nn = len(sig), len(speeds_kmh), len(seeds)
-    g_sig, g_speed, g_seed = np.meshgrid(sig, speeds_kmh / 3.6, seeds, indexing="ij")
+    seeds = np.arange(int(seed0), int(seed0) + n_seeds)
+    nq, ns, nn = len(sig), len(speeds), len(seeds)
+    g_sig, g_speed, g_seed = np.meshgrid(sig, speeds, seeds, indexing="ij")
     flat = [g_seed.ravel().astype(np.int64), g_sig.ravel(), g_speed.ravel()]
-    total = flat[0].size
-    chunk = min(int(chunk_size), total)
-    sharding = batch_sharding()
-    if sharding is not None:
-        # Whole chunks per device: the batch axis is split over the host's devices.
-        n_dev = sharding.mesh.size
-        chunk = -(-chunk // n_dev) * n_dev
-    model = prepare(params)
-    outs = []
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=total, unit="run", desc="sweep", leave=False)
-    for start in range(0, total, chunk):
-        idx = np.arange(start, start + chunk)
-        idx = np.minimum(idx, total - 1)  # pad the last chunk by repeating its last member
-        args = [jnp.asarray(a[idx]) for a in flat]
-        if sharding is not None:
-            args = [jax.device_put(a, sharding) for a in args]
-        res = _sweep_chunk(plan, spec, model, *args)
-        res = jax.tree_util.tree_map(np.asarray, res)
-        n_real = min(chunk, total - start)
-        outs.append(jax.tree_util.tree_map(lambda a, n=n_real: a[:n], res))
-        if bar is not None:
-            bar.update(n_real)
-    if bar is not None:
-        bar.close()
-    metrics, series = jax.tree_util.tree_map(lambda *a: np.concatenate(a, axis=0), *outs)
+    n_dev = jax.local_device_count()
+    chunk = -(-min(chunk_size, flat[0].size) // n_dev) * n_dev
+    metrics, series = _run_chunks(plan, track, prepare(params), flat, chunk, progress)
 
     def grid(a):
         return a.reshape((nq, ns, nn) + a.shape[1:])
 
     metrics = jax.tree_util.tree_map(grid, metrics)
-    if series is not None:
-        series = jax.tree_util.tree_map(grid, series)
+    series = None if series is None else jax.tree_util.tree_map(grid, series)
     settings = {
         "qualities": list(labels),
         "vmax_kmh": float(vmax_kmh),
         "sigmas_m": sig.tolist(),
-        "speeds_kmh": speeds_kmh.tolist(),
-        "n_seeds": int(n_seeds),
+        "speeds_kmh": speeds.tolist(),
+        "n_seeds": n_seeds,
         "seed0": int(seed0),
-        "length_m": float(length_m),
-        "lead_in_m": float(lead_in_m),
-        "step_m": plan.step_m,
-        "dx_m": float(dx_m),
-        "taper_m": float(taper_m),
-        "lambda_min_m": float(lambda_min_m),
-        "lambda_max_m": float(lambda_max_m),
-        "gaussian": bool(gaussian),
-        "save_rate_hz": save_rate_hz,
-        "options": dataclasses.asdict(options),
-        "include_gravity": bool(include_gravity),
+        **_config_settings(config, plan),
+        **dataclasses.asdict(track),
     }
     return SweepResult(
         metrics=metrics,
         series=series,
         qualities=labels,
         sigmas_m=sig,
-        speeds_kmh=speeds_kmh,
+        speeds_kmh=speeds,
         seeds=seeds,
         plan=plan,
         settings=settings,
     )
 
 
-def outputs_at(
-    params: VehicleParams,
-    track: Track,
-    speed_kmh: float,
-    times: jax.Array,
-    states: jax.Array,
-    *,
-    options: ModelOptions = ModelOptions(),
-    include_gravity: bool = False,
-) -> Series:
-    """Re-evaluate the model at saved ``(times (n,), states (n, 38))`` to get the outputs."""
-    model = prepare(params)
-    speed = jnp.asarray(float(speed_kmh) / 3.6)
-
-    def one(t, y):
-        ev = evaluate_model(model, track, speed, t, y, options)
-        a = floor_acceleration(params, ev.ddq, y[: cv.N_Q], include_gravity=include_gravity)
-        return a, ev.u, ev.forces.lateral, ev.forces.Y, ev.forces.Q
-
-    a, u, sum_y, y_w, q_w = jax.jit(jax.vmap(one))(times, states)
-    return Series(
-        time=np.asarray(times),
-        distance=np.asarray(times) * float(speed),
-        acc=np.asarray(a),
-        u=np.asarray(u),
-        sum_y=np.asarray(sum_y),
-        y=np.asarray(y_w),
-        q=np.asarray(q_w),
-        state=np.asarray(states),
-    )
-
-
-def simulate_adaptive(
-    params: VehicleParams,
-    track: Track,
-    speed_kmh: float,
-    times: np.ndarray,
-    *,
-    rtol: float = 1e-10,
-    atol: float = 1e-12,
-    solver: str = "dopri8",
-    options: ModelOptions = ModelOptions(),
-    include_gravity: bool = False,
-    max_steps: int = 2_000_000,
-) -> Series:
-    """Reference run with an adaptive diffrax solver, saved at ``times`` [s] (from 0, increasing).
-
-    For convergence studies and cross-checks; the fixed-step :func:`simulate` is the fast path.
-
-    Args:
-        params: vehicle parameters.
-        track: alignment.
-        speed_kmh: speed [km/h].
-        times: (n,) save times [s].
-        rtol: relative tolerance of the PID step-size controller.
-        atol: absolute tolerance of the PID step-size controller.
-        solver: ``"dopri8"``, ``"dopri5"`` or ``"tsit5"``.
-        options: model choices.
-        include_gravity: floor accelerations as an accelerometer reads them.
-        max_steps: step budget of the adaptive solver.
-    """
-    import diffrax
-
-    solvers = {"dopri8": diffrax.Dopri8, "dopri5": diffrax.Dopri5, "tsit5": diffrax.Tsit5}
-    if solver not in solvers:
-        raise ConfigError(f"solver must be one of {sorted(solvers)}, got {solver!r}")
-    validate_params(params)
-    _check_speeds(speed_kmh)
-    times = jnp.asarray(times, dtype=jnp.float64)
-    model = prepare(params)
-    speed = jnp.asarray(float(speed_kmh) / 3.6)
-
-    @jax.jit
-    def run(model, track, speed, times):
-        sol = diffrax.diffeqsolve(
-            diffrax.ODETerm(_vector_field_for(options)),
-            solvers[solver](),
-            t0=times[0],
-            t1=times[-1],
-            dt0=1e-4,
-            y0=jnp.zeros(cv.N_STATE),
-            args=(model, track, speed),
-            saveat=diffrax.SaveAt(ts=times),
-            stepsize_controller=diffrax.PIDController(rtol=rtol, atol=atol),
-            max_steps=max_steps,
-        )
-        return sol.ys
-
-    states = run(model, track, speed, times)
-    return outputs_at(
-        params, track, speed_kmh, times, states, options=options, include_gravity=include_gravity
-    )
-
-
-@functools.lru_cache(maxsize=8)
-def _vector_field_for(options: ModelOptions):
-    from railjax.dynamics import make_vector_field
-
-    return make_vector_field(options)
+def _config_settings(config: RunConfig, plan: RunPlan) -> dict:
+    """The run settings as plain values for results files (the step actually used)."""
+    return {
+        "length_m": float(config.length_m),
+        "lead_in_m": float(config.lead_in_m),
+        "step_m": plan.step_m,
+        "save_spacing_m": plan.save_spacing_m if plan.save else None,
+        "save_rate_hz": config.save_rate_hz,
+        "options": dataclasses.asdict(config.options),
+        "include_gravity": bool(config.include_gravity),
+    }

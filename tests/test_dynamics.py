@@ -109,13 +109,15 @@ def test_vector_field_gradients_match_finite_differences(params, track, law):
 def test_gradient_of_run_metric_matches_central_difference(params):
     # d(rms carbody-centre acceleration)/d(c_yc) through a whole (short) RK4 run.
     tr = sample_alignment(jax.random.key(2), 1.1e-3, length_m=120.0, dx_m=0.25, taper_m=5.0)
-    from railjax.engine import _run_one, make_plan
+    from railjax.integrate import integrate
+    from railjax.plan import RunConfig, make_plan
 
-    plan = make_plan(params, [160.0], length_m=30.0, lead_in_m=20.0, step_m=0.05)
+    speed_kmh = 160.0
+    plan = make_plan(RunConfig(length_m=30.0, lead_in_m=20.0, step_m=0.05), params, speed_kmh)
 
     def rms_centre(c_yc):
         p = railjax.with_values(params, c_yc=c_yc)
-        metrics, _ = _run_one(plan, prepare(p), tr, SPEED, jnp.zeros(cv.N_STATE))
+        metrics, _ = integrate(plan, prepare(p), tr, speed_kmh)
         return metrics.acc_rms[0]
 
     c0 = float(params.dampers.c_yc)

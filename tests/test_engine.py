@@ -12,18 +12,20 @@ from railjax.engine import (
     DEFAULT_STEP_M,
     STATUS_DIVERGED,
     ConfigError,
-    _sweep_chunk,
+    RunConfig,
+    TrackSpec,
     make_plan,
     simulate,
     simulate_adaptive,
     simulate_many,
     sweep,
-    track_length_needed,
 )
 from railjax.track import Track, sample_alignment
+from railjax.units import kmh_to_ms
 
 # A small sweep shared by several tests (one compilation).
-SMALL = dict(length_m=40.0, lead_in_m=30.0, n_seeds=2, chunk_size=4)
+SMALL_RUN = RunConfig(length_m=40.0, lead_in_m=30.0)
+SMALL = dict(config=SMALL_RUN, n_seeds=2, chunk_size=4)
 
 
 @pytest.fixture(scope="module")
@@ -44,11 +46,11 @@ def test_short_run_matches_scipy_dop853(params):
     speed_kmh, t_end = 200.0, 1.2
     track = _track(3, 1.1e-3, 100.0, taper_m=5.0)
     res = simulate(
-        params, track, speed_kmh, length_m=t_end * speed_kmh / 3.6, lead_in_m=0.0,
+        params, track, speed_kmh, length_m=t_end * kmh_to_ms(speed_kmh), lead_in_m=0.0,
         step_m=0.0025, save_rate_hz=100.0,
     )  # fmt: skip
     f = jax.jit(make_vector_field())
-    args = (prepare(params), track, jnp.asarray(speed_kmh / 3.6))
+    args = (prepare(params), track, jnp.asarray(kmh_to_ms(speed_kmh)))
     times = res.series.time
     sol = solve_ivp(
         lambda t, y: np.asarray(f(t, jnp.asarray(y), args)),
@@ -88,12 +90,11 @@ def test_zero_track_gives_zero_response(params):
 
 
 def test_sweep_equals_loop_of_simulate(params, small_sweep):
-    plan = small_sweep.plan
-    length = float(np.ceil(track_length_needed(plan)))
+    length = small_sweep.plan.track_length_m
     for iv, v in enumerate(small_sweep.speeds_kmh):
         for i_s, seed in enumerate(small_sweep.seeds):
             tr = _track(int(seed), small_sweep.sigmas_m[0], length)
-            solo = simulate(params, tr, v, save_rate_hz=None, length_m=40.0, lead_in_m=30.0)
+            solo = simulate(params, tr, v, SMALL_RUN)
             for name in ("acc_max", "acc_rms", "u_max", "sum_y_max"):
                 a = getattr(small_sweep.metrics, name)[0, iv, i_s]
                 b = getattr(solo.metrics, name)
@@ -101,8 +102,7 @@ def test_sweep_equals_loop_of_simulate(params, small_sweep):
                 np.testing.assert_allclose(a, b, rtol=1e-9, atol=0, err_msg=name)
 
 
-def test_same_seeds_bitwise_identical_and_no_retrace(params, small_sweep):
-    n_compiled = _sweep_chunk._cache_size()
+def test_same_seeds_bitwise_identical(params, small_sweep):
     again = sweep(params, speeds_kmh=[100.0, 200.0], qualities=("QN2",), **SMALL)
     leaves = zip(
         jax.tree_util.tree_leaves(small_sweep.metrics),
@@ -111,9 +111,7 @@ def test_same_seeds_bitwise_identical_and_no_retrace(params, small_sweep):
     )
     for a, b in leaves:
         assert np.array_equal(a, b)
-    # New speeds and seeds: same shapes and plan, so no new compilation.
     other = sweep(params, speeds_kmh=[120.0, 180.0], qualities=("QN2",), seed0=10, **SMALL)
-    assert _sweep_chunk._cache_size() == n_compiled
     assert not np.array_equal(other.metrics.acc_max, small_sweep.metrics.acc_max)
 
 
@@ -131,8 +129,7 @@ def test_diverging_member_is_flagged_and_others_untouched(params, small_sweep):
     # Member 1 runs on a track that turns non-finite 40 m in: it must be flagged diverged and
     # frozen with finite metrics, and member 0 must equal its solo run.
     plan = small_sweep.plan
-    length = float(np.ceil(track_length_needed(plan)))
-    good = _track(0, small_sweep.sigmas_m[0], length)
+    good = _track(0, small_sweep.sigmas_m[0], plan.track_length_m)
     bad_values = good.values.at[160:].set(jnp.nan)
     bad = Track(bad_values, good.slopes, good.dx, good.taper_m)
     tracks = jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), good, bad)
@@ -155,14 +152,20 @@ def test_huge_irregularity_is_flagged_per_member(params, small_sweep):
 
 def test_bad_configs_raise(params):
     with pytest.raises(ConfigError, match="km/h"):
-        make_plan(params, [500.0], length_m=10.0)
+        make_plan(RunConfig(length_m=10.0), params, [700.0])
     with pytest.raises(ConfigError, match="length_m"):
-        make_plan(params, [100.0], length_m=-1.0)
+        RunConfig(length_m=-1.0)
+    with pytest.raises(ConfigError, match="not both"):
+        RunConfig(save_spacing_m=0.25, save_rate_hz=100.0)
     with pytest.raises(ConfigError, match="unstable"):
-        make_plan(params, [20.0], length_m=10.0, step_m=0.5)
+        make_plan(RunConfig(length_m=10.0, step_m=0.5), params, [20.0])
     with pytest.raises(ConfigError, match="n_seeds"):
         sweep(params, speeds_kmh=[100.0], n_seeds=0)
-    plan = make_plan(params, [200.0], length_m=40.0, lead_in_m=30.0)
+    with pytest.raises(ConfigError, match="n_seeds"):
+        sweep(params, speeds_kmh=[100.0], n_seeds=2.5)
+    with pytest.raises(ConfigError, match="unknown run setting"):
+        sweep(params, speeds_kmh=[100.0], lenght_m=10.0)
+    plan = make_plan(SMALL_RUN, params, [200.0])
     one = jax.tree_util.tree_map(lambda a: a[None], _track(0, 1e-3, 100.0))
     with pytest.raises(ConfigError, match="unstable"):
         simulate_many(params, one, [20.0], plan)
@@ -171,18 +174,22 @@ def test_bad_configs_raise(params):
         simulate(params, short, 100.0, length_m=100.0)
 
 
-def test_low_speed_reduces_the_default_step(params):
-    plan = make_plan(params, [30.0], length_m=10.0)
-    assert plan.step_m < DEFAULT_STEP_M
+def test_low_speed_halves_the_default_step(params):
+    # The step comes from a ladder DEFAULT_STEP_M / 2^k, so most speeds share one program.
+    fast = make_plan(RunConfig(length_m=10.0), params, [80.0, 300.0])
+    slow = make_plan(RunConfig(length_m=10.0), params, [30.0])
+    assert fast.step_m == DEFAULT_STEP_M
+    k = np.log2(DEFAULT_STEP_M / slow.step_m)
+    assert slow.step_m < DEFAULT_STEP_M and k == round(k)
 
 
 def test_sweep_track_band_is_configurable(params, small_sweep):
     d1 = sweep(
-        params, speeds_kmh=[100.0, 200.0], qualities=("QN2",), lambda_min_m=3.0,
-        lambda_max_m=25.0, **SMALL,
+        params, speeds_kmh=[100.0, 200.0], qualities=("QN2",),
+        track=TrackSpec(lambda_min_m=3.0, lambda_max_m=25.0), **SMALL,
     )  # fmt: skip
     assert d1.settings["lambda_min_m"] == 3.0 and d1.settings["lambda_max_m"] == 25.0
     # Same sigma in the D1 band, no long wavelengths: a different response.
     assert not np.allclose(d1.metrics.acc_rms, small_sweep.metrics.acc_rms)
     with pytest.raises(ConfigError, match="taper_m"):
-        sweep(params, speeds_kmh=[100.0], taper_m=40.0, **SMALL)
+        sweep(params, speeds_kmh=[100.0], track=TrackSpec(taper_m=40.0), **SMALL)

@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 
 from railjax.cli._common import CliError, add_vehicle_arguments, log, print_json, vehicle_params
+from railjax.units import SPEED_MAX_KMH, SPEED_MIN_KMH
 
 _QUALITIES = ("QN1", "QN2")
 
@@ -33,7 +34,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--speed-kmh", type=float, nargs="+", default=[100.0, 200.0], metavar="V",
-        help="speeds [km/h], 10-400 (default: 100 200)",
+        help=f"speeds [km/h], {SPEED_MIN_KMH:g}-{SPEED_MAX_KMH:g} (default: 100 200)",
     )  # fmt: skip
     p.add_argument(
         "--quality", nargs="+", choices=_QUALITIES, default=["QN2"],
@@ -51,8 +52,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     add_vehicle_arguments(p)
     p.add_argument(
         "--save-rate-hz", type=float, default=100.0,
-        help="rate of the kept time series at the highest speed [Hz], for spectra and --out "
-        "(default: 100)",
+        help="rate of the kept time series at the lowest speed [Hz] (the save grid is uniform "
+        "in distance), for spectra and --out (default: 100)",
     )  # fmt: skip
     p.add_argument("--out", type=Path, default=None, metavar="FILE.nc", help="write a netCDF file")
     p.add_argument("--plot", type=Path, default=None, metavar="DIR", help="write PNG figures")
@@ -116,7 +117,7 @@ def _print_table(summary: dict) -> None:
 def run(args) -> int:
     """Execute ``railjax simulate``; returns the exit status."""
     _check_args(args)
-    from railjax.engine import ConfigError, make_plan, sweep
+    from railjax.engine import ConfigError, RunConfig, make_plan, sweep
     from railjax.params import ParameterError
     from railjax.results import save_dataset, summarise, sweep_to_dataset
     from railjax.track import TrackError, quality_sigma
@@ -126,7 +127,8 @@ def run(args) -> int:
         # Validate everything cheap before saying anything, so bad input gives one line only.
         for q in args.quality:
             quality_sigma(q, args.vmax_kmh)
-        make_plan(params, args.speed_kmh, length_m=args.length_m, save_rate_hz=args.save_rate_hz)
+        config = RunConfig(length_m=args.length_m, save_rate_hz=args.save_rate_hz)
+        make_plan(config, params, args.speed_kmh)
         log(
             f"simulate: {len(args.quality)} quality x {len(args.speed_kmh)} speed x "
             f"{args.seeds} seeds, {args.length_m:g} m each"
@@ -138,8 +140,7 @@ def run(args) -> int:
             vmax_kmh=args.vmax_kmh,
             n_seeds=args.seeds,
             seed0=args.seed0,
-            length_m=args.length_m,
-            save_rate_hz=args.save_rate_hz,
+            config=config,
             progress=not args.no_progress and sys.stderr.isatty(),
         )
     except (ConfigError, ParameterError, TrackError) as exc:

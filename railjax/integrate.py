@@ -1,0 +1,282 @@
+"""The differentiable core: one pure, transformable integrator of the car over a track.
+
+:func:`integrate` runs one member, ``(plan, model, track, speed_kmh, y0) -> (Metrics, Series)``.
+It is pure JAX with no host work: ``jax.jit``, ``jax.vmap``, ``jax.grad``, ``jax.jvp`` apply to it
+over the prepared model (hence every parameter), the track and the speed. ``plan``
+(:class:`railjax.plan.RunPlan`) is the only static argument. The drivers in
+:mod:`railjax.engine` are thin host wrappers around it (validate, chunk, shard, convert).
+
+Numerics: classical Runge-Kutta (:func:`rk4_step`) with the step fixed in distance
+(``dt = step_m / speed``). Metrics are reduced inside the time loop over the *evaluated
+stretch*, step indices ``[plan.i_start, plan.i_end)``: max and rms of the floor accelerations, max
+|u| per wheelset, guiding forces, Y/Q, lowest wheel load, flags. The loop is a scan over
+checkpointed segments of about sqrt(n_steps) steps (``jax.checkpoint``): reverse mode stores one
+carry per segment and recomputes one segment at a time, memory O(sqrt(n_steps)) for about one
+extra forward pass; a forward-only run is unaffected.
+
+Failure handling: a member whose state becomes non-finite, whose wheelset leaves the track
+(``|u|`` beyond the half clearance by :data:`DERAIL_MARGIN_M`) or one of whose wheels lifts
+(``Q <= 0``; the model has no wheel-lift freedom) is marked ``diverged`` and frozen at its last
+state before the failure, so its NaNs never reach the other members of a batch. Its gradient is
+not meaningful (and may be NaN).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+
+from railjax import conventions as cv
+from railjax.contact import derailment_quotient
+from railjax.dynamics import PreparedModel, evaluate_model, floor_acceleration
+from railjax.plan import RunPlan
+from railjax.track import Track
+from railjax.units import kmh_to_ms
+
+DERAIL_MARGIN_M = 0.03
+"""A run is 'diverged' once |u| exceeds the half clearance by this much [m]."""
+
+STATUS_OK, STATUS_FLANGE, STATUS_DIVERGED = 0, 1, 2
+STATUS_NAMES = {STATUS_OK: "ok", STATUS_FLANGE: "flange contact", STATUS_DIVERGED: "diverged"}
+
+POINTS = ("centre", "front", "rear")
+"""Floor points of the acceleration outputs: carbody centre, above bogie 1, above bogie 2."""
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Metrics:
+    """Per-run metrics over the evaluated stretch (batch axes first).
+
+    Attributes:
+        acc_max: (..., 3) max |floor lateral acceleration| at centre, front, rear [m/s^2].
+        acc_rms: (..., 3) rms of the same [m/s^2].
+        u_max: (..., 4) max |u| per wheelset [m].
+        sum_y_max: (..., 4) max |Y_1 + Y_2 - Y_flange| per wheelset [N] (instantaneous; the
+            EN 14363 limit applies to its 2 m sliding mean).
+        y_over_q_max: (..., 4) max over both wheels of |Y / Q| per wheelset [1], with the
+            flange reaction counted on the flanging wheel.
+        q_min: (..., 4) min over both wheels of the vertical wheel load Q per wheelset [N].
+        flange_contact: (...) bool, |u| reached the half clearance.
+        diverged: (...) bool, non-finite state, derailed or a wheel lifted (the run was frozen).
+        status: (...) int, 0 ok, 1 flange contact, 2 diverged.
+    """
+
+    acc_max: jax.Array
+    acc_rms: jax.Array
+    u_max: jax.Array
+    sum_y_max: jax.Array
+    y_over_q_max: jax.Array
+    q_min: jax.Array
+    flange_contact: jax.Array
+    diverged: jax.Array
+    status: jax.Array
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Series:
+    """Time series on the save grid (batch axes first, then ``time``).
+
+    Attributes:
+        time: (..., n) time [s].
+        distance: (..., n) distance of the leading wheelset [m].
+        acc: (..., n, 3) floor lateral acceleration at centre, front, rear [m/s^2].
+        u: (..., n, 4) wheelset displacement relative to the track [m].
+        sum_y: (..., n, 4) guiding force Y_1 + Y_2 - Y_flange per wheelset [N].
+        y: (..., n, 4, 2) lateral wheel/rail force per wheel [N], tread plus flange
+            (:attr:`railjax.contact.WheelsetForces.Y_wheel`).
+        q: (..., n, 4, 2) vertical wheel load per wheel [N].
+        state: (..., n, 38) state.
+    """
+
+    time: jax.Array
+    distance: jax.Array
+    acc: jax.Array
+    u: jax.Array
+    sum_y: jax.Array
+    y: jax.Array
+    q: jax.Array
+    state: jax.Array
+
+
+def rk4_step(f, t, y, dt):
+    """One classical Runge-Kutta step of ``dy/dt = f(t, y)``; returns ``(y_next, f(t, y))``.
+
+    The first stage is returned so that outputs at ``t`` cost no extra evaluation.
+    """
+    k1 = f(t, y)
+    d1 = _derivative(k1)
+    k2 = _derivative(f(t + dt / 2, y + dt / 2 * d1))
+    k3 = _derivative(f(t + dt / 2, y + dt / 2 * k2))
+    k4 = _derivative(f(t + dt, y + dt * k3))
+    return y + dt / 6 * (d1 + 2 * k2 + 2 * k3 + k4), k1
+
+
+def _derivative(value):
+    # f may return the derivative itself or an Evaluation carrying it (and the outputs).
+    return getattr(value, "dstate", value)
+
+
+def _zero_accumulator():
+    z3, z4 = jnp.zeros(3), jnp.zeros(4)
+    return {
+        "acc_max": z3,
+        "acc_sq": z3,
+        "u_max": z4,
+        "sum_y_max": z4,
+        "yq_max": z4,
+        "q_min": jnp.full(4, jnp.inf),
+        "n_in": jnp.zeros(()),
+        "flange": jnp.zeros((), bool),
+        "diverged": jnp.zeros((), bool),
+    }
+
+
+def _step_function(plan: RunPlan, model: PreparedModel, track: Track, speed):
+    """``(carry, k) -> (carry, outputs at step k)``: one RK4 step plus the metric updates."""
+    p = model.params
+    dt = plan.step_m / speed
+    half_clear = 0.5 * p.track.clearance
+    derail = half_clear + DERAIL_MARGIN_M
+
+    def rhs(t, y):
+        return evaluate_model(model, track, speed, t, y, plan.options)
+
+    def one_step(carry, k):
+        y, acc = carry
+        t = k * dt
+        y_new, ev = rk4_step(rhs, t, y, dt)
+        a = floor_acceleration(p, ev.ddq, y[: cv.N_Q], include_gravity=plan.include_gravity)
+        f = ev.forces
+        abs_u = jnp.abs(ev.u)
+        yq = jnp.max(derailment_quotient(p, f), axis=-1)
+        q_min = jnp.min(f.Q, axis=-1)
+        inside = (k >= plan.i_start) & (k < plan.i_end) & ~acc["diverged"]
+        w = inside.astype(y.dtype)
+
+        def upd_max(old, new):
+            return jnp.where(inside, jnp.maximum(old, new), old)
+
+        # A lifted wheel (Q <= 0) leaves the model's validity (no wheel-lift DOF): derailment.
+        bad = ~jnp.all(jnp.isfinite(y_new)) | jnp.any(abs_u > derail) | jnp.any(q_min <= 0.0)
+        diverged = acc["diverged"] | bad
+        acc = {
+            "acc_max": upd_max(acc["acc_max"], jnp.abs(a)),
+            "acc_sq": acc["acc_sq"] + w * a**2,
+            "u_max": upd_max(acc["u_max"], abs_u),
+            "sum_y_max": upd_max(acc["sum_y_max"], jnp.abs(f.lateral)),
+            "yq_max": upd_max(acc["yq_max"], yq),
+            "q_min": jnp.where(inside, jnp.minimum(acc["q_min"], q_min), acc["q_min"]),
+            "n_in": acc["n_in"] + w,
+            "flange": acc["flange"] | (inside & jnp.any(abs_u > half_clear)),
+            "diverged": diverged,
+        }
+        # Freeze a diverged member at its last state before the failure.
+        y_next = jnp.where(diverged, y, y_new)
+        out = (t, a, ev.u, f.lateral, f.Y_wheel, f.Q, y) if plan.save else None
+        return (y_next, acc), out
+
+    return one_step
+
+
+def _segment_function(plan: RunPlan, one_step):
+    """``(carry, first save block, n blocks) -> (carry, outputs)``, checkpointed as a unit."""
+
+    def save_block(carry, s):
+        k0 = s * plan.n_sub
+        carry, out = one_step(carry, k0)
+        if plan.n_sub > 1:
+            ks = k0 + 1 + jnp.arange(plan.n_sub - 1)
+            carry, _ = jax.lax.scan(lambda c, k: (one_step(c, k)[0], None), carry, ks)
+        return carry, out
+
+    def segment(carry, s0, n_blocks: int):
+        return jax.lax.scan(save_block, carry, s0 + jnp.arange(n_blocks))
+
+    return segment
+
+
+def integrate(plan: RunPlan, model: PreparedModel, track: Track, speed_kmh, y0=None):
+    """Integrate one member over ``plan``; pure and transformable (jit, vmap, grad, jvp).
+
+    Args:
+        plan: static layout from :func:`railjax.plan.make_plan` (the only static argument).
+        model: :func:`railjax.dynamics.prepare` of the parameters (traced: differentiate
+            through ``prepare`` to reach any parameter).
+        track: alignment covering ``plan.distance_m`` (zero before its origin).
+        speed_kmh: scalar speed [km/h] (traced; > 0).
+        y0: (38,) initial state; default centred at rest.
+
+    Returns:
+        ``(Metrics, Series | None)``; series only when ``plan.save``.
+
+    Example:
+        >>> import jax, railjax
+        >>> from railjax.dynamics import prepare
+        >>> from railjax.plan import RunConfig, make_plan
+        >>> from railjax.track import sample_alignment
+        >>> _ = railjax.configure()
+        >>> p = railjax.load_preset()
+        >>> plan = make_plan(RunConfig(length_m=5.0, lead_in_m=1.0), p, 200.0)
+        >>> tr = sample_alignment(jax.random.key(0), 1.1e-3, length_m=plan.track_length_m)
+        >>> def rms_centre(c_yc):  # d(rms floor acceleration)/d(lateral damper)
+        ...     model = prepare(railjax.with_values(p, c_yc=c_yc))
+        ...     return integrate(plan, model, tr, 200.0)[0].acc_rms[0]
+        >>> bool(jax.numpy.isfinite(jax.grad(rms_centre)(15.2e3)))
+        True
+    """
+    speed = kmh_to_ms(jnp.asarray(speed_kmh, dtype=jnp.float64))
+    y0 = jnp.zeros(cv.N_STATE) if y0 is None else jnp.asarray(y0, dtype=jnp.float64)
+    one_step = _step_function(plan, model, track, speed)
+    segment = _segment_function(plan, one_step)
+    per_seg = plan.saves_per_segment
+    n_full, rest = divmod(plan.n_saves, per_seg)
+
+    # Full segments in a scan, the remainder once: every segment is a jax.checkpoint unit.
+    full = jax.checkpoint(lambda c, s0: segment(c, s0, per_seg))
+    carry = (y0, _zero_accumulator())
+    outs = []
+    if n_full:
+        carry, out = jax.lax.scan(full, carry, jnp.arange(n_full) * per_seg)
+        if plan.save:
+            outs.append(jax.tree_util.tree_map(lambda a: a.reshape((-1,) + a.shape[2:]), out))
+    if rest:
+        carry, out = jax.checkpoint(lambda c: segment(c, n_full * per_seg, rest))(carry)
+        outs.append(out)
+    _, acc = carry
+    metrics = _finish_metrics(acc)
+    if not plan.save:
+        return metrics, None
+    t, a, u, sum_y, y_wheel, q_wheel, state = jax.tree_util.tree_map(
+        lambda *x: jnp.concatenate(x, axis=0), *outs
+    )
+    series = Series(
+        time=t, distance=speed * t, acc=a, u=u, sum_y=sum_y, y=y_wheel, q=q_wheel, state=state
+    )
+    return metrics, series
+
+
+def _finish_metrics(acc) -> Metrics:
+    diverged, flange = acc["diverged"], acc["flange"]
+    status = jnp.where(diverged, STATUS_DIVERGED, jnp.where(flange, STATUS_FLANGE, STATUS_OK))
+    return Metrics(
+        acc_max=acc["acc_max"],
+        # A diverged member stopped accumulating: divide by the steps it did add.
+        acc_rms=jnp.sqrt(acc["acc_sq"] / jnp.maximum(acc["n_in"], 1.0)),
+        u_max=acc["u_max"],
+        sum_y_max=acc["sum_y_max"],
+        y_over_q_max=acc["yq_max"],
+        q_min=acc["q_min"],
+        flange_contact=flange,
+        diverged=diverged,
+        status=status.astype(jnp.int32),
+    )
+
+
+def segment_count(plan: RunPlan) -> int:
+    """Number of checkpointed segments of a plan (reverse mode stores one carry each)."""
+    return math.ceil(plan.n_saves / plan.saves_per_segment)

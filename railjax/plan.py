@@ -1,0 +1,305 @@
+"""Run configuration and its static layout: what a run is asked to do, and how many steps it takes.
+
+Two objects, one for each side of the ``jit`` boundary:
+
+* :class:`RunConfig` is what a user asks for (evaluated length, lead-in, step, save grid, model
+  options), in SI units, validated on construction.
+* :class:`RunPlan` is the static layout :func:`make_plan` derives from it: step in distance,
+  number of steps and saves, the evaluated window. It is hashable (part of the compile key) and
+  holds **no speed and no parameter value**, so that every speed, seed, track or parameter set of
+  the same shapes runs through one compiled program (``jax.grad`` and ``jax.vmap`` over them
+  included).
+
+The step is fixed in distance (``dt = step_m / speed``): members of a batch at different speeds
+take the same steps and do equal work. RK4's stability on the stiff creep modes (rate ~ C /
+speed) bounds the step at low speed; :func:`make_plan` then halves the default
+(:data:`DEFAULT_STEP_M` / 2^k), so all speeds above about 79 km/h share the default and a lower
+speed costs at most a few more programs, never one per speed. The save grid is uniform in
+distance (``save_spacing_m``), hence the same for every speed; ``save_rate_hz`` is a convenience
+that picks the spacing giving at least that rate at the lowest speed of the run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+
+from railjax.creep import creep_coefficients
+from railjax.errors import ConfigError
+from railjax.options import ModelOptions
+from railjax.params import VehicleParams, validate_params
+from railjax.units import check_speeds_kmh, kmh_to_ms
+
+DEFAULT_STEP_M = 0.05
+"""Default integration step in distance [m] (see ``benchmarks/step_convergence.py``)."""
+DEFAULT_LEAD_IN_M = 100.0
+"""Default distance [m] before the evaluated stretch: taper, train length and transient."""
+STABILITY_LIMIT = 1.5
+"""Largest allowed dt * (stiffest real eigenvalue) for RK4 (its limit on the real axis: 2.785)."""
+TRACK_MARGIN_M = 10.0
+"""Track synthesised beyond the leading wheelset's last position [m]."""
+
+
+@dataclasses.dataclass(frozen=True)
+class RunConfig:
+    """What one run (or every member of a sweep) is asked to do; SI units.
+
+    Attributes:
+        length_m: evaluated length of track [m] after the lead-in (> 0).
+        lead_in_m: distance [m] before the evaluated stretch (>= 0): the track taper and the
+            start-up transient, excluded from the metrics.
+        step_m: integration step in distance [m]; ``None``: :data:`DEFAULT_STEP_M`, halved as
+            often as the lowest speed needs for stability. A given step that is unstable raises.
+        save_spacing_m: keep time series every this distance [m] (rounded to whole steps).
+        save_rate_hz: keep time series at least at this rate [Hz] at the lowest speed (an
+            alternative to ``save_spacing_m``; the spacing then depends on the speeds).
+        options: static model choices.
+        include_gravity: floor accelerations as an accelerometer reads them (``+ g roll_c``).
+
+    With neither ``save_spacing_m`` nor ``save_rate_hz``, runs return metrics only.
+    """
+
+    length_m: float = 1000.0
+    lead_in_m: float = DEFAULT_LEAD_IN_M
+    step_m: float | None = None
+    save_spacing_m: float | None = None
+    save_rate_hz: float | None = None
+    options: ModelOptions = ModelOptions()
+    include_gravity: bool = False
+
+    def __post_init__(self):
+        _positive("length_m", self.length_m)
+        _non_negative("lead_in_m", self.lead_in_m)
+        for name in ("step_m", "save_spacing_m", "save_rate_hz"):
+            if getattr(self, name) is not None:
+                _positive(name, getattr(self, name))
+        if self.save_spacing_m is not None and self.save_rate_hz is not None:
+            raise ConfigError("give save_spacing_m or save_rate_hz, not both")
+        if not isinstance(self.options, ModelOptions):
+            raise ConfigError(f"options must be a ModelOptions, got {type(self.options).__name__}")
+
+    @property
+    def saves(self) -> bool:
+        """Whether runs return time series."""
+        return self.save_spacing_m is not None or self.save_rate_hz is not None
+
+
+def _positive(name: str, value) -> None:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ConfigError(f"{name} must be a finite number, got {value!r}")
+    if value <= 0:
+        raise ConfigError(f"{name} must be positive, got {value:g}")
+
+
+def _non_negative(name: str, value) -> None:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ConfigError(f"{name} must be a finite number, got {value!r}")
+    if value < 0:
+        raise ConfigError(f"{name} must be non-negative, got {value:g}")
+
+
+@dataclasses.dataclass(frozen=True)
+class RunPlan:
+    """Static layout of a run (hashable, part of the compile key; no speed, no parameter value).
+
+    Attributes:
+        step_m: integration step in distance [m].
+        n_saves: number of save blocks.
+        n_sub: steps per save block (series are sampled at the first step of each block).
+        i_start, i_end: step indices of the evaluated stretch ``[i_start, i_end)``.
+        save: whether time series are returned.
+        options: model choices.
+        include_gravity: add ``g * roll_c`` to the floor accelerations (accelerometer reading).
+    """
+
+    step_m: float
+    n_saves: int
+    n_sub: int
+    i_start: int
+    i_end: int
+    save: bool
+    options: ModelOptions = ModelOptions()
+    include_gravity: bool = False
+
+    @property
+    def n_steps(self) -> int:
+        """Total number of integration steps."""
+        return self.n_saves * self.n_sub
+
+    @property
+    def distance_m(self) -> float:
+        """Distance travelled by the leading wheelset [m]."""
+        return self.n_steps * self.step_m
+
+    @property
+    def save_spacing_m(self) -> float:
+        """Distance between saved samples [m]."""
+        return self.n_sub * self.step_m
+
+    @property
+    def saves_per_segment(self) -> int:
+        """Save blocks per checkpointed segment: about sqrt(n_steps) steps per segment.
+
+        Reverse-mode differentiation then stores one carry per segment and recomputes one
+        segment at a time: memory O(sqrt(n_steps)) instead of O(n_steps).
+        """
+        return max(1, round(math.sqrt(self.n_steps) / self.n_sub))
+
+    @property
+    def track_length_m(self) -> float:
+        """Track length [m] a run of this plan reads (leading wheelset's distance + margin).
+
+        The trailing wheelsets read behind the leading one, so its distance bounds them all.
+        """
+        return float(math.ceil(self.distance_m + TRACK_MARGIN_M))
+
+
+def stiff_rate_constant(params: VehicleParams) -> jax.Array:
+    """``C`` [m/s^2] such that the stiffest creep eigenvalue is about ``C / speed`` [1/s].
+
+    From linear Kalker at the static load (:func:`railjax.creep.creep_coefficients`): the spin
+    mode ``2 f11 r0^2 / J_yw``, the wheelset lateral ``2 f22 / m_w`` and yaw
+    ``2 f11 e0^2 / J_zw`` creep 'dampings' times speed.
+    """
+    from railjax.creep import contact_patch
+
+    patch = contact_patch(params)
+    f11, f22, _ = creep_coefficients(patch, patch.q0)
+    b, c = params.bodies, params.contact
+    return jnp.maximum(
+        jnp.maximum(2 * f11 * c.r0**2 / b.J_yw, 2 * f22 / b.m_w), 2 * f11 * c.e0**2 / b.J_zw
+    )
+
+
+def stable_step_m(params: VehicleParams, speed_kmh: float) -> float:
+    """Largest distance step [m] within :data:`STABILITY_LIMIT` at ``speed_kmh`` (concrete)."""
+    speed = kmh_to_ms(float(speed_kmh))
+    return STABILITY_LIMIT * speed**2 / float(stiff_rate_constant(params))
+
+
+def make_plan(config: RunConfig, params: VehicleParams, speeds_kmh) -> RunPlan:
+    """Validate a run for concrete parameters and speeds and lay out its steps.
+
+    Args:
+        config: the run asked for.
+        params: concrete vehicle parameters (validated; they bound the stable step).
+        speeds_kmh: every speed that will run with this plan [km/h].
+
+    Raises:
+        ConfigError: bad speeds, or a given ``step_m`` unstable at the lowest speed.
+        railjax.params.ParameterError: bad parameters.
+    """
+    if not isinstance(config, RunConfig):
+        raise ConfigError(f"config must be a RunConfig, got {type(config).__name__}")
+    validate_params(params)
+    v_min = float(check_speeds_kmh(speeds_kmh).min())
+    limit = stable_step_m(params, v_min)
+    if config.step_m is None:
+        step_m = DEFAULT_STEP_M
+        while step_m > limit:
+            step_m /= 2.0
+    elif config.step_m > limit:
+        raise ConfigError(
+            f"step_m = {config.step_m:g} m is unstable at {v_min:g} km/h (limit {limit:.3g} m)"
+        )
+    else:
+        step_m = float(config.step_m)
+    if config.save_spacing_m is not None:
+        n_sub = max(1, round(config.save_spacing_m / step_m))
+    elif config.save_rate_hz is not None:
+        n_sub = max(1, math.floor(kmh_to_ms(v_min) / (config.save_rate_hz * step_m)))
+    else:
+        n_sub = 1
+    i_start = round(config.lead_in_m / step_m)
+    i_end = i_start + round(config.length_m / step_m)
+    if i_end == i_start:
+        raise ConfigError(f"length_m = {config.length_m:g} m is shorter than one step")
+    return RunPlan(
+        step_m=float(step_m),
+        n_saves=-(-i_end // n_sub),
+        n_sub=n_sub,
+        i_start=i_start,
+        i_end=i_end,
+        save=config.saves,
+        options=config.options,
+        include_gravity=bool(config.include_gravity),
+    )
+
+
+def check_stable(plan: RunPlan, params: VehicleParams, speeds_kmh) -> None:
+    """Raise :class:`ConfigError` if ``plan``'s step is unstable at the lowest of ``speeds_kmh``."""
+    v_min = float(check_speeds_kmh(speeds_kmh).min())
+    limit = stable_step_m(params, v_min)
+    if plan.step_m > limit:
+        raise ConfigError(
+            f"the plan's step {plan.step_m:g} m is unstable at {v_min:g} km/h "
+            f"(limit {limit:.3g} m): make the plan with the lowest speed"
+        )
+
+
+def check_track_covers(track, plan: RunPlan) -> None:
+    """Raise :class:`ConfigError` unless ``track`` (or every track of a batch) covers the plan."""
+    import numpy as np
+
+    have = float(np.min(np.asarray(track.dx))) * (track.values.shape[-1] - 1)
+    if have + 1e-9 < plan.distance_m:
+        raise ConfigError(
+            f"track covers {have:g} m but the run needs {plan.distance_m:g} m "
+            f"(lead-in + length, rounded to whole save blocks)"
+        )
+
+
+@dataclasses.dataclass(frozen=True)
+class TrackSpec:
+    """How the tracks of a sweep are synthesised from seeds (static; see ``sample_alignment``).
+
+    The length is not part of the spec: it follows from the run (:attr:`RunPlan.track_length_m`).
+
+    Attributes:
+        dx_m: grid step [m].
+        taper_m: raised-cosine lead-in taper [m] (must lie inside the run's lead-in).
+        lambda_min_m: shortest synthesised wavelength [m].
+        lambda_max_m: longest synthesised wavelength [m] (the D1 scaling holds for any band
+            that covers part of 3-25 m).
+        gaussian: Gaussian coefficients instead of deterministic amplitudes with random phases.
+    """
+
+    dx_m: float = 0.25
+    taper_m: float = 20.0
+    lambda_min_m: float = 1.0
+    lambda_max_m: float = 120.0
+    gaussian: bool = False
+
+    def validate(self, length_m: float, lead_in_m: float) -> None:
+        """Raise :class:`railjax.track.TrackError`/:class:`ConfigError` for a bad spec."""
+        from railjax.track import validate_track_config
+
+        if self.taper_m > lead_in_m:
+            raise ConfigError(
+                f"taper_m = {self.taper_m:g} m must lie inside lead_in_m = {lead_in_m:g} m"
+            )
+        validate_track_config(
+            length_m=length_m,
+            dx_m=self.dx_m,
+            taper_m=self.taper_m,
+            lambda_min_m=self.lambda_min_m,
+            lambda_max_m=self.lambda_max_m,
+        )
+
+    def sample(self, key, sigma_m, length_m: float):
+        """One realisation ``length_m`` [m] long (static), D1-band sigma ``sigma_m`` [m]."""
+        from railjax.track import sample_alignment
+
+        return sample_alignment(
+            key,
+            sigma_m,
+            length_m=length_m,
+            dx_m=self.dx_m,
+            taper_m=self.taper_m,
+            lambda_min_m=self.lambda_min_m,
+            lambda_max_m=self.lambda_max_m,
+            gaussian=self.gaussian,
+        )
