@@ -167,8 +167,9 @@ def simulate(
     config = _config(config, settings, RunConfig(save_spacing_m=DEFAULT_SAVE_SPACING_M))
     plan = make_plan(config, params, speed_kmh)
     check_track_covers(track, plan)
-    y0 = None if initial_state is None else jnp.asarray(initial_state, dtype=jnp.float64)
-    if y0 is not None and y0.shape != (cv.N_STATE,):
+    # Always an array: None and an array are different pytrees, hence different programs.
+    y0 = jnp.zeros(cv.N_STATE) if initial_state is None else jnp.asarray(initial_state, jnp.float64)
+    if y0.shape != (cv.N_STATE,):
         raise ConfigError(f"initial_state must have shape ({cv.N_STATE},), got {y0.shape}")
     speed = jnp.asarray(float(check_speeds_kmh(speed_kmh)[0]))
     metrics, series = _integrate_jit(plan, prepare(params), track, speed, y0)

@@ -224,7 +224,15 @@ def to_dict(params: VehicleParams) -> dict[str, float]:
 
 
 def from_dict(values: Mapping[str, float], *, validate: bool = True) -> VehicleParams:
-    """Build parameters from a flat ``{name: value}`` mapping holding every parameter (SI)."""
+    """Build parameters from a flat ``{name: value}`` mapping holding every parameter (SI).
+
+    Raises:
+        ParameterError: unknown, missing or invalid parameters.
+        railjax.ConfigError: float64 is off (see :func:`railjax.configure`).
+    """
+    from railjax.runtime import require_float64
+
+    require_float64()
     names = parameter_names()
     unknown = sorted(set(values) - set(names))
     if unknown:

@@ -1,0 +1,246 @@
+"""The public differentiable core: gradients, no hidden retraces, RK4's order, bounded memory.
+
+Every claim README makes about the core goes through public functions here: ``integrate``,
+``sweep_members``, ``simulate``, ``sweep``, ``simulate_adaptive`` and ``rk4_step``.
+"""
+
+import contextlib
+import subprocess
+import sys
+
+import jax
+import jax.monitoring
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+import railjax
+from railjax.dynamics import prepare
+from railjax.engine import RunConfig, TrackSpec, simulate, sweep, sweep_members
+from railjax.integrate import integrate, rk4_step
+from railjax.options import ModelOptions
+from railjax.plan import make_plan
+from railjax.reference import simulate_adaptive
+from railjax.track import Track, sample_alignment
+
+_TRACE_EVENT = "/jax/core/compile/jaxpr_trace_duration"
+
+
+@contextlib.contextmanager
+def traces():
+    """Names of the functions JAX traces inside the block (public ``jax.monitoring`` events)."""
+    names: list[str] = []
+
+    def listener(event, duration, **kwargs):
+        if event == _TRACE_EVENT:
+            names.append(kwargs.get("fun_name", ""))
+
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        yield names
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
+
+
+def _track(seed, length_m, sigma=1.1e-3):
+    # At least 70 m: the synthesis measures the level on 50 m after its 20 m taper.
+    length_m = max(length_m, 70.0)
+    return sample_alignment(jax.random.key(seed), sigma, length_m=length_m, dx_m=0.25)
+
+
+# --- gradients ----------------------------------------------------------------------------------
+
+
+def test_monte_carlo_gradient_matches_central_difference(params):
+    # d(mean rms floor acceleration over seeds)/d(c_yc, speed) through sweep_members, the same
+    # public function the sweeps run (the README's gradient snippet at test size), in reverse
+    # mode (checkpointed) and in forward mode, against central differences. QN1 at 160 km/h
+    # keeps the wheelsets off the flange (max |u| 5.3 mm): the exact dead-band flange makes the
+    # derivative kink, and a central difference across a kink is only first-order accurate.
+    plan = make_plan(RunConfig(length_m=20.0, lead_in_m=25.0), params, 160.0)
+    n = 4
+    seeds, sigmas = jnp.arange(n), jnp.full(n, 0.8e-3)
+    spec = TrackSpec(taper_m=5.0)
+
+    @jax.jit
+    def objective(x):
+        c_yc, speed_kmh = x
+        model = prepare(railjax.with_values(params, c_yc=c_yc))
+        speeds = jnp.full(n, speed_kmh)
+        metrics, _ = sweep_members(plan, spec, model, seeds, sigmas, speeds)
+        return metrics.acc_rms.mean()
+
+    x0 = jnp.array([float(params.dampers.c_yc), 160.0])
+    grad = np.asarray(jax.jit(jax.grad(objective))(x0))
+    # Steps of 0.13 % of c_yc and 0.03 % of the speed; measured agreement 0.9e-6 and 1.3e-6.
+    for i, h in enumerate((20.0, 0.05)):
+        e = np.zeros(2)
+        e[i] = h
+        fd = (float(objective(x0 + e)) - float(objective(x0 - e))) / (2 * h)
+        assert grad[i] != 0.0
+        assert grad[i] == pytest.approx(fd, rel=1e-5), i
+    direction = jnp.array([1.0, 0.01])
+    _, forward = jax.jit(lambda x, d: jax.jvp(objective, (x,), (d,)))(x0, direction)
+    # Forward and reverse mode differentiate the same program: they agree to round-off.
+    assert float(forward) == pytest.approx(float(grad @ np.asarray(direction)), rel=1e-10)
+
+
+def test_vmap_of_integrate_equals_the_loop(params):
+    plan = make_plan(RunConfig(length_m=10.0, lead_in_m=25.0), params, 120.0)
+    tracks = [_track(s, plan.track_length_m) for s in (3, 4)]
+    speeds = jnp.array([120.0, 190.0])
+    model = prepare(params)
+    run = jax.jit(integrate, static_argnames="plan")
+    stacked = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *tracks)
+    batched, _ = jax.jit(jax.vmap(lambda tr, v: integrate(plan, model, tr, v)))(stacked, speeds)
+    for i, tr in enumerate(tracks):
+        single, _ = run(plan, model, tr, speeds[i])
+        # Separately compiled programs (vmapped vs single) round differently: ~1e-14 measured.
+        np.testing.assert_allclose(batched.acc_rms[i], single.acc_rms, rtol=1e-11)
+        np.testing.assert_allclose(batched.u_max[i], single.u_max, rtol=1e-11)
+
+
+# --- no hidden recompiles ------------------------------------------------------------------------
+
+
+def test_simulate_never_retraces_for_new_speed_track_or_parameters(params):
+    cfg = RunConfig(length_m=7.0, lead_in_m=25.0, save_spacing_m=0.5)
+    track = _track(5, 60.0)
+    with traces() as first:
+        simulate(params, track, 150.0, cfg)
+    assert first.count("integrate") == 1  # the probe sees a trace when there is one
+    with traces() as later:
+        simulate(params, track, 95.0, cfg)
+        simulate(params, _track(6, 60.0), 230.0, cfg)
+        simulate(railjax.with_values(params, c_yc=9e3, conicity=0.2), track, 150.0, cfg)
+        simulate(params, track, 150.0, cfg, initial_state=jnp.full(38, 1e-6))
+    assert "integrate" not in later
+
+
+def test_sweep_never_retraces_for_new_speeds_seeds_or_parameters(params):
+    kw = dict(config=RunConfig(length_m=22.0, lead_in_m=25.0), track=TrackSpec(taper_m=5.0))
+    with traces() as first:
+        sweep(params, speeds_kmh=[100.0, 200.0], n_seeds=2, **kw)
+    assert first.count("sweep_members") == 1
+    with traces() as later:
+        sweep(params, speeds_kmh=[120.0, 180.0], n_seeds=2, seed0=7, **kw)
+        sweep(railjax.with_values(params, k_yc=2e5), speeds_kmh=[90.0, 250.0], n_seeds=2, **kw)
+        sweep(params, speeds_kmh=[140.0], sigmas_m=[1e-3, 2e-3], n_seeds=2, **kw)
+    assert "sweep_members" not in later
+
+
+def test_simulate_adaptive_never_retraces(params):
+    track = _track(7, 60.0)
+    times = np.linspace(0.0, 0.2, 5)
+    with traces() as first:
+        simulate_adaptive(params, track, 150.0, times, rtol=1e-6, atol=1e-9)
+    assert first.count("_adaptive_states") == 1
+    with traces() as later:
+        simulate_adaptive(params, _track(8, 60.0), 110.0, times, rtol=1e-6, atol=1e-9)
+        p2 = railjax.with_values(params, c_yc=9e3)
+        simulate_adaptive(p2, track, 150.0, times * 1.1, rtol=1e-6, atol=1e-9)
+    assert "_adaptive_states" not in later and "_outputs" not in later
+
+
+# --- one owner per quantity ----------------------------------------------------------------------
+
+
+def test_adaptive_wheel_forces_add_up_to_the_guiding_force_in_flange_contact(params):
+    # A 14 mm isolated defect drives the leading wheelset into the flange; the per-wheel lateral
+    # forces of the reference solver (tread plus flange) must then add up to Y1 + Y2 - Y_flange.
+    x = np.arange(401) * 0.25
+    bump = 0.014 * np.exp(-(((x - 40.0) / 6.0) ** 2))
+    track = Track(jnp.asarray(bump), jnp.asarray(np.gradient(bump, 0.25)), jnp.asarray(0.25))
+    times = np.linspace(0.0, 55.0 / (120.0 / 3.6), 300)
+    s = simulate_adaptive(params, track, 120.0, times, rtol=1e-7, atol=1e-10)
+    contact = np.abs(s.u) > 0.5 * float(params.track.clearance)
+    assert contact.any()
+    np.testing.assert_allclose(s.y.sum(-1)[contact], s.sum_y[contact], rtol=1e-12, atol=1e-6)
+    # Non-trivial: the flange carries tens of kN there (k_yr 100 MN/m beyond the clearance).
+    overlap = np.abs(s.u) - 0.5 * float(params.track.clearance)
+    assert float(params.track.k_yr) * overlap.max() > 1e4
+
+
+# --- numerics ------------------------------------------------------------------------------------
+
+
+def test_rk4_has_fourth_order_on_a_linear_oscillator():
+    a = jnp.array([[0.0, 1.0], [-((2 * np.pi * 1.3) ** 2), -0.8]])  # 1.3 Hz, lightly damped
+    y0 = jnp.array([1.0, 0.0])
+    t_end = 2.0
+    exact = expm(np.asarray(a) * t_end) @ np.asarray(y0)
+
+    def solve(n):
+        dt = t_end / n
+
+        def body(y, k):
+            return rk4_step(lambda t, y: a @ y, k * dt, y, dt)[0], None
+
+        return jax.lax.scan(body, y0, jnp.arange(n))[0]
+
+    errors = [np.abs(np.asarray(solve(n)) - exact).max() for n in (200, 400, 800, 1600)]
+    orders = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
+    # Asymptotic order 4, approached from above: measured 4.053, 4.028, 4.014.
+    assert np.all(np.abs(orders - 4.0) < 0.06) and orders[-1] < orders[0], orders
+
+
+def test_reverse_mode_memory_grows_as_sqrt_of_the_steps(params):
+    # Checkpointed segments of ~sqrt(N) steps: 4x the steps must cost ~2x the temporary memory of
+    # a reverse-mode gradient (XLA's own accounting of the compiled program), not 4x.
+    track = _track(9, 420.0)
+
+    def grad_temp_bytes(length_m):
+        # The lightest model (linear Kalker, one load pass): the memory layout is the
+        # integrator's, whatever the creep law, and it compiles in a fraction of the time.
+        cheap = ModelOptions(creep_law="kalker", normal_load_passes=0)
+        config = RunConfig(length_m=length_m, lead_in_m=10.0, options=cheap)
+        plan = make_plan(config, params, 200.0)
+
+        def f(c_yc):
+            model = prepare(railjax.with_values(params, c_yc=c_yc))
+            return integrate(plan, model, track, 200.0)[0].acc_rms[0]
+
+        compiled = jax.jit(jax.grad(f)).lower(15.2e3).compile()
+        return plan.n_steps, compiled.memory_analysis().temp_size_in_bytes
+
+    n1, m1 = grad_temp_bytes(90.0)
+    n2, m2 = grad_temp_bytes(390.0)
+    assert n2 == 4 * n1
+    # Measured 1.91x (447 kB -> 853 kB); memory linear in the steps would give 4x.
+    assert m2 / m1 < 2.6, (m1, m2)
+
+
+# --- import and float64 --------------------------------------------------------------------------
+
+
+def _python(code: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=False
+    )
+
+
+def test_import_changes_nothing_and_drivers_ask_for_float64():
+    code = (
+        "import os, jax; flags = os.environ.get('XLA_FLAGS'); import railjax\n"
+        "assert os.environ.get('XLA_FLAGS') == flags and not jax.config.jax_enable_x64\n"
+        "try:\n    railjax.load_preset()\nexcept railjax.ConfigError as e:\n    print(e)\n"
+    )
+    out = _python(code)
+    assert out.returncode == 0, out.stderr
+    assert "railjax.configure()" in out.stdout
+
+
+def test_configure_after_jax_started_warns_and_keeps_one_device():
+    code = (
+        "import warnings, jax, jax.numpy as jnp; jnp.ones(1).block_until_ready()\n"
+        "import railjax\n"
+        "with warnings.catch_warnings(record=True) as w:\n"
+        "    warnings.simplefilter('always'); info = railjax.configure(host_devices=2)\n"
+        "print(len(w), info.devices, info.float64, str(w[0].message))\n"
+    )
+    out = _python(code)
+    assert out.returncode == 0, out.stderr
+    n_warnings, devices, float64, *message = out.stdout.split()
+    assert (n_warnings, devices, float64) == ("1", "1", "True")
+    assert "before any JAX computation" in " ".join(message)
