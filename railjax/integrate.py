@@ -222,12 +222,14 @@ def integrate(plan: RunPlan, model: PreparedModel, track: Track, speed_kmh, y0=N
         >>> _ = railjax.configure()
         >>> p = railjax.load_preset()
         >>> plan = make_plan(RunConfig(length_m=5.0, lead_in_m=1.0), p, 200.0)
-        >>> tr = sample_alignment(jax.random.key(0), 1.1e-3, length_m=plan.track_length_m)
-        >>> def rms_centre(c_yc):  # d(rms floor acceleration)/d(lateral damper)
-        ...     model = prepare(railjax.with_values(p, c_yc=c_yc))
-        ...     return integrate(plan, model, tr, 200.0)[0].acc_rms[0]
-        >>> bool(jax.numpy.isfinite(jax.grad(rms_centre)(15.2e3)))
-        True
+        >>> tr = sample_alignment(jax.random.key(0), 1.1e-3, length_m=100.0, dx_m=0.25)
+        >>> run = jax.jit(integrate, static_argnames="plan")
+        >>> metrics, series = run(plan, prepare(p), tr, 200.0)
+        >>> metrics.acc_rms.shape, series is None  # centre, front, rear; metrics only
+        ((3,), True)
+
+        ``jax.grad`` of a function of ``metrics`` with respect to the parameters works the same
+        way (see README, "The differentiable core").
     """
     speed = kmh_to_ms(jnp.asarray(speed_kmh, dtype=jnp.float64))
     y0 = jnp.zeros(cv.N_STATE) if y0 is None else jnp.asarray(y0, dtype=jnp.float64)

@@ -1,6 +1,7 @@
 """Tiny runs of the benchmark scripts, so that they cannot rot (their numbers are not checked)."""
 
 import importlib.util
+import json
 from pathlib import Path
 
 import pytest
@@ -31,3 +32,13 @@ def test_step_convergence_script_runs(capsys):
     )
     out = capsys.readouterr().out
     assert out.count("| 200 |") == 2
+
+
+@pytest.mark.slow
+def test_gradient_memory_script_runs(capsys):
+    _load("gradient_memory").main(
+        ["--seeds", "1", "--lengths-m", "5", "--params", "c_yc", "--modes", "reverse",
+         "--repeats", "1", "--json"]
+    )  # fmt: skip
+    out = json.loads(capsys.readouterr().out)
+    assert out["rows"][0]["reverse"]["temp_bytes"] > 0

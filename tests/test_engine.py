@@ -74,9 +74,9 @@ def test_adaptive_reference_agrees_with_fixed_step(params):
     track = _track(4, 1.1e-3, 80.0, taper_m=5.0)
     res = simulate(params, track, 100.0, length_m=50.0, lead_in_m=0.0, save_rate_hz=50.0)
     ref = simulate_adaptive(params, track, 100.0, res.series.time, rtol=1e-9, atol=1e-12)
-    # Default step (25 mm) against the adaptive reference: accelerations to 1e-3 of their range.
+    # Default step (50 mm) against the adaptive reference: measured 5.3e-7 of the range.
     err = np.abs(res.series.acc - ref.acc).max() / np.abs(ref.acc).max()
-    assert err < 1e-3
+    assert err < 5e-6
 
 
 def test_zero_track_gives_zero_response(params):
@@ -98,8 +98,8 @@ def test_sweep_equals_loop_of_simulate(params, small_sweep):
             for name in ("acc_max", "acc_rms", "u_max", "sum_y_max"):
                 a = getattr(small_sweep.metrics, name)[0, iv, i_s]
                 b = getattr(solo.metrics, name)
-                # Separately compiled programs (vmapped vs single) round differently.
-                np.testing.assert_allclose(a, b, rtol=1e-9, atol=0, err_msg=name)
+                # Separately compiled programs (vmapped vs single) round differently: 2.9e-15.
+                np.testing.assert_allclose(a, b, rtol=3e-14, atol=0, err_msg=name)
 
 
 def test_same_seeds_bitwise_identical(params, small_sweep):
