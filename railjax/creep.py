@@ -50,6 +50,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from railjax.interp import hermite_uniform
 from railjax.params import static_wheel_load
 
 _ETA = 1e-12
@@ -134,21 +135,9 @@ _DLOGF_GRID = (np.log(_signed_axis_np(_T_GRID + _DT)) - np.log(_signed_axis_np(_
 )
 
 
-def _hermite_uniform(x, x0: float, h: float, y: np.ndarray, dy: np.ndarray):
-    """Cubic Hermite interpolation on a uniform grid (jnp, differentiable, clamped range)."""
-    n = y.shape[0]
-    x = jnp.clip(x, x0, x0 + (n - 1) * h)
-    i = jnp.clip(jnp.floor((x - x0) / h).astype(jnp.int32), 0, n - 2)
-    tau = (x - (x0 + i * h)) / h
-    y0, y1 = jnp.asarray(y)[i], jnp.asarray(y)[i + 1]
-    d0, d1 = jnp.asarray(dy)[i] * h, jnp.asarray(dy)[i + 1] * h
-    tau2, tau3 = tau * tau, tau * tau * tau
-    return (
-        (2 * tau3 - 3 * tau2 + 1) * y0
-        + (tau3 - 2 * tau2 + tau) * d0
-        + (-2 * tau3 + 3 * tau2) * y1
-        + (tau3 - tau2) * d1
-    )
+def _log_axis_factor(t):
+    """The table's log f(t) (see :func:`_signed_axis_np`), held at its ends beyond +-85 deg."""
+    return hermite_uniform(t, _LOGF_GRID, _DLOGF_GRID, _T_STEP, -_T_MAX)[0]
 
 
 def hertz_m_n(theta_deg):
@@ -167,9 +156,7 @@ def hertz_m_n(theta_deg):
     0.311 (the printed pair is not self-consistent: n/m = b/a = 0.0470 at 10 deg).
     """
     t = jnp.radians(90.0 - jnp.asarray(theta_deg, dtype=jnp.float64))
-    m = jnp.exp(_hermite_uniform(t, -_T_MAX, _T_STEP, _LOGF_GRID, _DLOGF_GRID))
-    n = jnp.exp(_hermite_uniform(-t, -_T_MAX, _T_STEP, _LOGF_GRID, _DLOGF_GRID))
-    return m, n
+    return jnp.exp(_log_axis_factor(t)), jnp.exp(_log_axis_factor(-t))
 
 
 def hertz_semi_axes(normal_load, curvature_x, curvature_y, young_modulus, poisson_ratio):
@@ -192,9 +179,7 @@ def hertz_semi_axes(normal_load, curvature_x, curvature_y, young_modulus, poisso
     # Signed t = arcsin((B - A)/(A + B)); clipping keeps arcsin away from its singular ends.
     s = jnp.clip((curvature_y - curvature_x) / total, -math.sin(_T_MAX), math.sin(_T_MAX))
     t = jnp.arcsin(s)
-    fa = jnp.exp(_hermite_uniform(t, -_T_MAX, _T_STEP, _LOGF_GRID, _DLOGF_GRID))
-    fb = jnp.exp(_hermite_uniform(-t, -_T_MAX, _T_STEP, _LOGF_GRID, _DLOGF_GRID))
-    return fa * k, fb * k
+    return jnp.exp(_log_axis_factor(t)) * k, jnp.exp(_log_axis_factor(-t)) * k
 
 
 # ----------------------------------------------------------------------------------------------

@@ -52,6 +52,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from railjax.interp import hermite_uniform
+
 # --- §1 ORE B176 spectrum -------------------------------------------------------------------
 
 OMEGA_C = 0.8246
@@ -491,29 +493,9 @@ def evaluate(track: Track, x):
     """
     x = jnp.asarray(x, dtype=jnp.float64)
     dx = jnp.asarray(track.dx, dtype=jnp.float64)
-    n = track.n
-    u = x / dx
-    # The local coordinate is taken from the integer cell index that the gathers use.
-    i = jnp.clip(jnp.floor(u).astype(jnp.int32), 0, n - 2)
-    t = jnp.clip(u - i.astype(jnp.float64), 0.0, 1.0)
-    y0, y1 = track.values[i], track.values[i + 1]
-    m0, m1 = track.slopes[i] * dx, track.slopes[i + 1] * dx  # slopes per unit t
-    t2 = t * t
-    t3 = t2 * t
-    value = (
-        (2 * t3 - 3 * t2 + 1) * y0
-        + (t3 - 2 * t2 + t) * m0
-        + (3 * t2 - 2 * t3) * y1
-        + (t3 - t2) * m1
-    )
-    slope = (
-        (6 * t2 - 6 * t) * y0
-        + (3 * t2 - 4 * t + 1) * m0
-        + (6 * t - 6 * t2) * y1
-        + (3 * t2 - 2 * t) * m1
-    ) / dx
+    value, slope = hermite_uniform(x, track.values, track.slopes, dx)
     before = x < 0.0
-    beyond = u > n - 1
+    beyond = x / dx > track.n - 1
     value = jnp.where(before, 0.0, value)
     slope = jnp.where(before | beyond, 0.0, slope)
     return value, slope

@@ -9,6 +9,7 @@ import pytest
 from scipy.integrate import quad
 
 from railjax import track as T
+from railjax.interp import hermite_uniform
 
 SIGMA = 1.1e-3  # QN2, 200 km/h
 L, DX = 400.0, 0.25  # short track for the quick checks
@@ -290,6 +291,26 @@ def test_evaluate_outside_the_track(short_track):
     v, s = T.evaluate(tr, jnp.array([100.0 + 1e-9, 150.0, 1e9]))
     np.testing.assert_allclose(v, float(tr.values[-1]), rtol=1e-12)
     np.testing.assert_array_equal(s, 0.0)
+
+
+def test_hermite_is_exact_for_cubics():
+    # Cubic Hermite interpolation through exact values and derivatives reproduces a cubic; the
+    # grid (step 1/4 from -1) puts the nodes on exact cell boundaries.
+    h, x0, n = 0.25, -1.0, 9
+    xs = x0 + h * np.arange(n)
+    p = np.polynomial.Polynomial([0.2, -1.0, 0.5, 0.7])
+    y, dy = jnp.asarray(p(xs)), jnp.asarray(p.deriv()(xs))
+    x = jnp.linspace(x0, xs[-1], 301)
+    v, d = hermite_uniform(x, y, dy, h, x0)
+    # Rounding only: |p| ~ 1 on [-1, 1].
+    np.testing.assert_allclose(v, p(np.asarray(x)), rtol=0, atol=1e-14)
+    np.testing.assert_allclose(d, p.deriv()(np.asarray(x)), rtol=0, atol=1e-13)
+    # Autodiff of the value is the returned derivative, on the interior nodes too.
+    g = jax.vmap(jax.grad(lambda xx: hermite_uniform(xx, y, dy, h, x0)[0]))(jnp.asarray(xs[1:-1]))
+    np.testing.assert_allclose(g, p.deriv()(xs[1:-1]), rtol=0, atol=1e-13)
+    # Outside the grid the value is held at the end nodes.
+    v, _ = hermite_uniform(jnp.array([x0 - 1.0, xs[-1] + 1.0]), y, dy, h, x0)
+    np.testing.assert_array_equal(v, [p(xs[0]), p(xs[-1])])
 
 
 def test_evaluate_gradients_finite_and_jittable(short_track):
