@@ -368,7 +368,8 @@ def modes_vs_speed(
     """Modes at each of ``speeds (n,)`` [m/s] (vmapped in one compiled call).
 
     Modes are not tracked across speeds: each speed's modes are sorted by frequency and carry
-    their label, which is what a Campbell diagram coloured by label needs.
+    their label, which is what a Campbell diagram coloured by label needs
+    (:func:`railjax.plotting.plot_campbell`).
     """
     speeds = np.atleast_1d(np.asarray(speeds, dtype=float))
     spec = spectra(params, speeds, options)
@@ -508,45 +509,3 @@ def _least_damped(ms: ModeSet) -> tuple[str, float]:
         return ms.real_dominant[int(np.argmax(ms.real_eigenvalues))], 0.0
     i = int(np.argmax(ms.eigenvalues.real))
     return ms.dominant[i], float(ms.frequency_hz[i])
-
-
-# --- plotting ---------------------------------------------------------------------------------
-
-
-def plot_campbell(result: ModesVsSpeed, axes=None, *, max_frequency_hz: float | None = 20.0):
-    """Campbell diagram: damped frequency and damping ratio vs speed, coloured by mode label.
-
-    Args:
-        result: from :func:`modes_vs_speed`.
-        axes: two Matplotlib Axes (frequency, damping ratio); new ones if ``None``.
-        max_frequency_hz: leave out modes above this frequency (the stiff wheelset/creep modes);
-            ``None`` keeps all.
-
-    Returns:
-        The two Axes.
-    """
-    import matplotlib.pyplot as plt
-
-    if axes is None:
-        _, axes = plt.subplots(2, 1, figsize=(8, 7), sharex=True, layout="constrained")
-    ax_f, ax_z = axes
-    labels = sorted({d for ms in result.mode_sets for d in ms.dominant})
-    cmap = plt.get_cmap("tab20")
-    colours = {lb: cmap(i % 20) for i, lb in enumerate(labels)}
-    shown = set()
-    for ms in result.mode_sets:
-        for f, z, d in zip(ms.frequency_hz, ms.damping_ratio, ms.dominant, strict=True):
-            if max_frequency_hz is not None and f > max_frequency_hz:
-                continue
-            lab = d if d not in shown else None
-            shown.add(d)
-            ax_f.scatter(ms.speed_kmh, f, s=12, color=colours[d], label=lab)
-            ax_z.scatter(ms.speed_kmh, z, s=12, color=colours[d])
-    ax_z.axhline(0.0, color="k", lw=0.8)
-    ax_f.set_ylabel("damped frequency [Hz]")
-    ax_z.set_ylabel("damping ratio [1]")
-    ax_z.set_xlabel("speed [km/h]")
-    ax_f.set_title("Linearised modes (linear Kalker, centred wheelsets)")
-    if shown:
-        ax_f.legend(fontsize=7, ncol=2, loc="best")
-    return ax_f, ax_z

@@ -1,4 +1,4 @@
-"""Figures of a run, in the kind of the paper's Figs 4-7.
+"""Figures: a run in the kind of the paper's Figs 4-7, the track alignment, the Campbell diagram.
 
 * :func:`plot_wheelset_displacement`: ``u_j`` of the four wheelsets against distance, with the
   flange clearance ``+-sigma/2`` (Fig 4).
@@ -8,19 +8,34 @@
   plots (Fig 6).
 * :func:`plot_spectrum`: one-sided PSD of the floor accelerations with the peaks marked (Fig 7).
 * :func:`plot_sweep`: all of these for every (quality, speed) of a sweep, written as PNG files.
+* :func:`plot_alignment`: a track alignment and its Welch PSD against the ORE B176 target.
+* :func:`plot_campbell`: damped frequency and damping ratio of the linearised modes against speed.
 
 matplotlib is imported inside each function (it is an analysis dependency, not a core one); every
-function takes ``ax=None`` (a new figure) or an Axes to draw on, and returns the Axes.
-:func:`plot_sweep` draws on Agg figures, so it needs no display.
+function takes ``ax=None`` (a new figure) or an Axes to draw on, and returns the Axes; the
+two-panel figures take and return a pair ``axes``. :func:`plot_sweep` draws on Agg figures, so it
+needs no display.
+
+Example:
+    >>> import railjax; _ = railjax.configure()
+    >>> import jax.numpy as jnp
+    >>> from matplotlib.figure import Figure
+    >>> from railjax.track import Track
+    >>> tr = Track(1e-3 * jnp.sin(jnp.arange(801) * 0.25 / 4.0), jnp.zeros(801), jnp.asarray(0.25))
+    >>> ax_x, ax_p = plot_alignment(tr, sigma_m=1e-3, axes=Figure().subplots(2, 1))
+    >>> ax_x.get_ylabel()
+    'alignment [mm]'
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
 
 from railjax import spectra
+from railjax import track as _track
 
 _POINT_LABELS = ("carbody centre", "above front bogie", "above rear bogie")
 
@@ -221,3 +236,88 @@ def plot_sweep(result, outdir, *, params=None) -> list[Path]:
                 ax.set_title(f"{title}: PSD averaged over {ok.size} seeds")
                 written.append(_save(fig, outdir / f"psd_{tag}.png"))
     return written
+
+
+def plot_alignment(track, *, sigma_m: float | None = None, A: float = _track.A_HIGH, axes=None):
+    """Two panels: the alignment [mm] against distance [m]; its Welch PSD against the target.
+
+    The target is the ORE B176 shape scaled to ``sigma_m`` in D1 (``S sigma^2 / band_variance``),
+    or at level ``A`` when ``sigma_m`` is None; both one-sided, m^2/(rad/m), log-log.
+
+    Args:
+        track: one (unbatched) :class:`railjax.track.Track`.
+        sigma_m: D1 level [m] the target PSD is scaled to.
+        A: ORE B176 constant [m rad] used when ``sigma_m`` is None.
+        axes: a pair of matplotlib Axes, or None to make a new figure.
+
+    Returns:
+        The two Axes.
+    """
+    if axes is None:
+        import matplotlib.pyplot as plt
+
+        _, axes = plt.subplots(2, 1, figsize=(8, 7), layout="constrained")
+    ax_x, ax_p = axes
+    d1 = _track.D1_BAND_M
+    dx = float(np.asarray(track.dx))
+    values = np.asarray(track.values)
+    ax_x.plot(np.arange(values.size) * dx, values * 1e3, lw=0.6)
+    ax_x.set_xlabel("distance x [m]")
+    ax_x.set_ylabel("alignment [mm]")
+    ax_x.set_title("track alignment")
+
+    omega, psd = _track.welch_psd(np.asarray(track.stationary_values()), dx)
+    keep = omega > 0
+    ax_p.loglog(omega[keep], psd[keep], lw=0.8, label="realisation (Welch)")
+    level = A if sigma_m is None else sigma_m**2 / float(_track.band_variance(1.0, *d1))
+    label = "ORE B176" + ("" if sigma_m is None else f", D1 std {sigma_m * 1e3:.3g} mm")
+    target = np.asarray(_track.ore_b176_psd(omega[keep], level))
+    ax_p.loglog(omega[keep], target, "k--", label=label)
+    # Beyond the synthesised band the estimate is window leakage: keep it off the scale.
+    ax_p.set_ylim(bottom=0.01 * float(_track.ore_b176_psd(2.0 * math.pi, level)))
+    ax_p.axvspan(2 * math.pi / d1[1], 2 * math.pi / d1[0], color="0.9", label="D1")
+    ax_p.set_xlabel("spatial frequency Omega [rad/m]")
+    ax_p.set_ylabel("one-sided PSD [m^2/(rad/m)]")
+    ax_p.legend()
+    return axes
+
+
+def plot_campbell(result, axes=None, *, max_frequency_hz: float | None = 20.0):
+    """Campbell diagram: damped frequency and damping ratio vs speed, coloured by mode label.
+
+    Args:
+        result: a :class:`railjax.modes.ModesVsSpeed` (from :func:`railjax.modes.modes_vs_speed`).
+        axes: two Matplotlib Axes (frequency, damping ratio); new ones if ``None``.
+        max_frequency_hz: leave out modes above this frequency (the stiff wheelset/creep modes);
+            ``None`` keeps all.
+
+    Returns:
+        The two Axes.
+    """
+    import matplotlib
+
+    if axes is None:
+        import matplotlib.pyplot as plt
+
+        _, axes = plt.subplots(2, 1, figsize=(8, 7), sharex=True, layout="constrained")
+    ax_f, ax_z = axes
+    labels = sorted({d for ms in result.mode_sets for d in ms.dominant})
+    cmap = matplotlib.colormaps["tab20"]
+    colours = {lb: cmap(i % 20) for i, lb in enumerate(labels)}
+    shown = set()
+    for ms in result.mode_sets:
+        for f, z, d in zip(ms.frequency_hz, ms.damping_ratio, ms.dominant, strict=True):
+            if max_frequency_hz is not None and f > max_frequency_hz:
+                continue
+            lab = d if d not in shown else None
+            shown.add(d)
+            ax_f.scatter(ms.speed_kmh, f, s=12, color=colours[d], label=lab)
+            ax_z.scatter(ms.speed_kmh, z, s=12, color=colours[d])
+    ax_z.axhline(0.0, color="k", lw=0.8)
+    ax_f.set_ylabel("damped frequency [Hz]")
+    ax_z.set_ylabel("damping ratio [1]")
+    ax_z.set_xlabel("speed [km/h]")
+    ax_f.set_title("Linearised modes (linear Kalker, centred wheelsets)")
+    if shown:
+        ax_f.legend(fontsize=7, ncol=2, loc="best")
+    return ax_f, ax_z

@@ -11,7 +11,8 @@ of the distance ``x`` [m] along the track (positive towards wheel 1, see
   requested level (§3). Callers batch with ``jax.vmap`` over keys and/or levels.
 * :func:`evaluate`: O(1) cubic-Hermite evaluation of value and slope at any distance, cheap and
   safe inside a vector field (§3, §4).
-* :func:`load_alignment`, :func:`save_alignment`: a measured alignment (CSV or NPZ) as input.
+* :func:`track_from_samples`: a measured alignment, resampled onto the grid (reading and writing
+  the files is :mod:`railjax.track_io`; the figure is :func:`railjax.plotting.plot_alignment`).
 * :func:`band_sigma`, :func:`band_pass`, :func:`welch_psd`: analysis.
 
 Symbols (ASCII): ``omega`` spatial angular frequency [rad/m] (wavelength ``2 pi / omega``),
@@ -42,10 +43,8 @@ Design decisions (documented once here, tested in ``tests/test_track.py``):
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import math
-from pathlib import Path
 from typing import Any
 
 import jax
@@ -407,8 +406,9 @@ def sample_alignment(
             ``sigma_m`` that is not finite and positive.
 
     Example:
+        >>> import railjax; _ = railjax.configure()
         >>> import jax
-        >>> tr = sample_alignment(jax.random.key(0), 1.1e-3, length_m=500.0, dx_m=0.25)
+        >>> tr = sample_alignment(jax.random.key(0), 1.1e-3, length_m=100.0, dx_m=0.25)
         >>> round(float(band_sigma(tr.stationary_values(), 0.25)) * 1e3, 6)
         1.1
     """
@@ -486,6 +486,7 @@ def evaluate(track: Track, x):
         ``(value, slope)``, each (...): alignment [m] and ``d zeta/dx`` [1].
 
     Example:
+        >>> import railjax; _ = railjax.configure()
         >>> import jax.numpy as jnp
         >>> tr = Track(jnp.array([0.0, 1e-3, 0.0]), jnp.zeros(3), jnp.asarray(1.0))
         >>> [float(v) for v in evaluate(tr, 1.0)]
@@ -566,60 +567,11 @@ def welch_psd(values, dx: float, *, segment_m: float = 256.0):
     return cycles_to_omega(f), psd_per_cycle_to_per_rad(p)
 
 
-# --- measured alignment I/O -----------------------------------------------------------------
+# --- measured alignment ---------------------------------------------------------------------
 
-CSV_HEADER = ("distance_m", "alignment_m")
 MAX_PLAUSIBLE_ALIGNMENT_M = 0.1
 """Larger measured values are rejected: they are almost surely millimetres, not metres."""
 MIN_POINTS = 4
-
-
-def _read_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    try:
-        with path.open(newline="") as fh:
-            rows = list(csv.reader(fh))
-    except OSError as exc:
-        raise TrackError(f"cannot read {path}: {exc.strerror or exc}") from None
-    except UnicodeDecodeError:
-        raise TrackError(f"{path} is not a text CSV file") from None
-    rows = [r for r in rows if any(c.strip() for c in r)]
-    if not rows:
-        raise TrackError(f"{path} is empty; expected header {','.join(CSV_HEADER)}")
-    header = tuple(c.strip() for c in rows[0])
-    if header != CSV_HEADER:
-        raise TrackError(
-            f"{path}: header must be {','.join(CSV_HEADER)}, got {','.join(header) or '(empty)'}"
-        )
-    data = []
-    for lineno, row in enumerate(rows[1:], start=2):
-        if len(row) != 2:
-            raise TrackError(f"{path} line {lineno}: expected 2 columns, got {len(row)}")
-        try:
-            data.append((float(row[0]), float(row[1])))
-        except ValueError:
-            raise TrackError(
-                f"{path} line {lineno}: non-numeric value in {','.join(row)!r}"
-            ) from None
-    arr = np.asarray(data, dtype=float).reshape(-1, 2)
-    return arr[:, 0], arr[:, 1]
-
-
-def _read_npz(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            missing = [k for k in CSV_HEADER if k not in z.files]
-            if missing:
-                raise TrackError(f"{path}: missing array(s) {', '.join(missing)}")
-            d, a = np.asarray(z[CSV_HEADER[0]]), np.asarray(z[CSV_HEADER[1]])
-    except TrackError:
-        raise
-    except (OSError, ValueError) as exc:
-        raise TrackError(f"cannot read {path} as .npz: {exc}") from None
-    if d.ndim != 1 or a.shape != d.shape:
-        raise TrackError(f"{path}: distance_m and alignment_m must be 1-D arrays of equal length")
-    if not (np.issubdtype(d.dtype, np.number) and np.issubdtype(a.dtype, np.number)):
-        raise TrackError(f"{path}: distance_m and alignment_m must be numeric")
-    return d.astype(float), a.astype(float)
 
 
 def track_from_samples(distance_m, alignment_m, *, dx_m: float, taper_m: float = 0.0) -> Track:
@@ -689,115 +641,3 @@ def track_from_samples(distance_m, alignment_m, *, dx_m: float, taper_m: float =
         dx=jnp.asarray(dx_f, jnp.float64),
         taper_m=float(taper_m),
     )
-
-
-def load_alignment(path, *, dx_m: float, taper_m: float = 0.0) -> Track:
-    """Load a measured alignment from ``.csv`` or ``.npz`` and resample it (see below).
-
-    CSV: header ``distance_m,alignment_m``, one sample per line, SI units. NPZ: arrays
-    ``distance_m`` and ``alignment_m``. Resampling as in :func:`track_from_samples`.
-
-    Raises:
-        TrackError: unreadable file, wrong header or extension, non-numeric or invalid data.
-    """
-    path = Path(path)
-    suffix = path.suffix.lower()
-    if suffix == ".csv":
-        d, a = _read_csv(path)
-    elif suffix == ".npz":
-        d, a = _read_npz(path)
-    else:
-        raise TrackError(f"alignment file must end in .csv or .npz, got {path.name!r}")
-    return track_from_samples(d, a, dx_m=dx_m, taper_m=taper_m)
-
-
-def load_alignment_csv(path, *, dx_m: float, taper_m: float = 0.0) -> Track:
-    """Load a measured alignment CSV (header ``distance_m,alignment_m``, SI) as a :class:`Track`.
-
-    Args:
-        path: CSV file.
-        dx_m: output grid step [m].
-        taper_m: lead-in taper [m] applied after resampling, 0 for none.
-
-    Raises:
-        TrackError: see :func:`load_alignment`.
-    """
-    path = Path(path)
-    d, a = _read_csv(path)
-    return track_from_samples(d, a, dx_m=dx_m, taper_m=taper_m)
-
-
-def save_alignment(path, track: Track) -> Path:
-    """Write an unbatched track's nodes as ``.csv`` or ``.npz`` (``distance_m``, ``alignment_m``).
-
-    Values are written with 17 significant digits, so reading back at the same ``dx`` reproduces
-    the node values exactly (slopes are re-derived from a spline on reading).
-
-    Raises:
-        TrackError: other extension, or a batched track.
-    """
-    path = Path(path)
-    values = np.asarray(track.values, dtype=float)
-    if values.ndim != 1:
-        raise TrackError(f"save_alignment takes one track, got values of shape {values.shape}")
-    x = np.arange(values.size) * float(np.asarray(track.dx))
-    suffix = path.suffix.lower()
-    if suffix == ".csv":
-        np.savetxt(
-            path,
-            np.column_stack([x, values]),
-            delimiter=",",
-            header=",".join(CSV_HEADER),
-            comments="",
-            fmt="%.17g",
-        )
-    elif suffix == ".npz":
-        np.savez(path, **{CSV_HEADER[0]: x, CSV_HEADER[1]: values})
-    else:
-        raise TrackError(f"output file must end in .csv or .npz, got {path.name!r}")
-    return path
-
-
-# --- plotting (matplotlib imported lazily) ------------------------------------------------
-
-
-def plot_alignment(track: Track, *, sigma_m: float | None = None, A: float = A_HIGH, axes=None):
-    """Two panels: the alignment [mm] against distance [m]; its Welch PSD against the target.
-
-    The target is the ORE B176 shape scaled to ``sigma_m`` in D1 (``S sigma^2 / band_variance``),
-    or at level ``A`` when ``sigma_m`` is None; both one-sided, m^2/(rad/m), log-log.
-
-    Args:
-        track: one (unbatched) track.
-        sigma_m: D1 level [m] the target PSD is scaled to.
-        A: ORE B176 constant [m rad] used when ``sigma_m`` is None.
-        axes: a pair of matplotlib Axes, or None to make a new figure.
-
-    Returns:
-        The two Axes.
-    """
-    if axes is None:
-        import matplotlib.pyplot as plt
-
-        _, axes = plt.subplots(2, 1, figsize=(8, 7), layout="constrained")
-    ax_x, ax_p = axes
-    dx = float(np.asarray(track.dx))
-    values = np.asarray(track.values)
-    ax_x.plot(np.arange(values.size) * dx, values * 1e3, lw=0.6)
-    ax_x.set_xlabel("distance x [m]")
-    ax_x.set_ylabel("alignment [mm]")
-    ax_x.set_title("track alignment")
-
-    omega, psd = welch_psd(np.asarray(track.stationary_values()), dx)
-    keep = omega > 0
-    ax_p.loglog(omega[keep], psd[keep], lw=0.8, label="realisation (Welch)")
-    level = A if sigma_m is None else sigma_m**2 / float(band_variance(1.0, *D1_BAND_M))
-    label = "ORE B176" + ("" if sigma_m is None else f", D1 std {sigma_m * 1e3:.3g} mm")
-    ax_p.loglog(omega[keep], np.asarray(ore_b176_psd(omega[keep], level)), "k--", label=label)
-    # Beyond the synthesised band the estimate is window leakage: keep it off the scale.
-    ax_p.set_ylim(bottom=0.01 * float(ore_b176_psd(2.0 * math.pi, level)))
-    ax_p.axvspan(2 * math.pi / D1_BAND_M[1], 2 * math.pi / D1_BAND_M[0], color="0.9", label="D1")
-    ax_p.set_xlabel("spatial frequency Omega [rad/m]")
-    ax_p.set_ylabel("one-sided PSD [m^2/(rad/m)]")
-    ax_p.legend()
-    return axes

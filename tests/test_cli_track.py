@@ -8,7 +8,7 @@ import sys
 import numpy as np
 import pytest
 
-from railjax import track as T
+from railjax import track_io
 from railjax.cli import main
 
 KEYS = {"quality", "vmax_kmh", "seed", "length_m", "dx_m", "sigma_d1_mm", "max_abs_d1_mm"}
@@ -61,7 +61,7 @@ def test_out_and_from_csv(tmp_path, capsys, ext):
     path = tmp_path / f"track{ext}"
     doc = run_json(capsys, [*SHORT, "--seed", "2", "--out", str(path)])
     assert path.exists()
-    tr = T.load_alignment(path, dx_m=0.25)
+    tr = track_io.load_alignment(path, dx_m=0.25)
     assert tr.n == 1201
     back = run_json(capsys, ["--from-csv", str(path), "--dx-m", "0.25", "--taper-m", "20"])
     assert back["length_m"] == 300.0 and back["quality"] is None

@@ -9,6 +9,7 @@ import pytest
 from scipy.integrate import quad
 
 from railjax import track as T
+from railjax import track_io
 from railjax.interp import hermite_uniform
 
 SIGMA = 1.1e-3  # QN2, 200 km/h
@@ -344,8 +345,8 @@ def test_band_pass_is_linear_and_removes_out_of_band():
 @pytest.mark.parametrize("ext", [".csv", ".npz"])
 def test_save_load_round_trip(tmp_path, short_track, ext):
     tr = short_track
-    path = T.save_alignment(tmp_path / f"t{ext}", tr)
-    back = T.load_alignment(path, dx_m=DX)
+    path = track_io.save_alignment(tmp_path / f"t{ext}", tr)
+    back = track_io.load_alignment(path, dx_m=DX)
     assert back.n == tr.n
     # 17 significant digits and a spline through the nodes: values back to rounding.
     np.testing.assert_allclose(back.values, tr.values, rtol=0, atol=1e-17)
@@ -354,7 +355,7 @@ def test_save_load_round_trip(tmp_path, short_track, ext):
     assert err < 0.1 * np.sqrt(np.mean(np.asarray(tr.slopes) ** 2))
     if ext == ".csv":
         assert path.read_text().splitlines()[0] == "distance_m,alignment_m"
-        back2 = T.load_alignment_csv(path, dx_m=DX)
+        back2 = track_io.load_alignment_csv(path, dx_m=DX)
         np.testing.assert_array_equal(back2.values, back.values)
 
 
@@ -366,7 +367,7 @@ def test_load_resamples_and_shifts_to_zero(tmp_path):
         "distance_m,alignment_m\n"
         + "".join(f"{u:.17g},{v:.17g}\n" for u, v in zip(d, a, strict=True))
     )
-    tr = T.load_alignment_csv(p, dx_m=0.1)
+    tr = track_io.load_alignment_csv(p, dx_m=0.1)
     assert tr.n == 501
     x = np.asarray(tr.x)
     # Spline of a 20 m sine sampled every 0.5 m: interpolation error ~1e-4 relative.
@@ -374,7 +375,7 @@ def test_load_resamples_and_shifts_to_zero(tmp_path):
     np.testing.assert_allclose(
         tr.slopes, 1e-3 * 2 * np.pi / 20.0 * np.cos(2 * np.pi * x / 20.0), atol=1e-5
     )
-    tt = T.load_alignment_csv(p, dx_m=0.1, taper_m=5.0)
+    tt = track_io.load_alignment_csv(p, dx_m=0.1, taper_m=5.0)
     assert float(tt.values[0]) == 0.0 and float(tt.slopes[0]) == 0.0
 
 
@@ -398,22 +399,22 @@ def test_bad_csv_raises(tmp_path, text, match):
     p = tmp_path / "bad.csv"
     p.write_text(text)
     with pytest.raises(T.TrackError, match=match) as exc:
-        T.load_alignment(p, dx_m=DX)
+        track_io.load_alignment(p, dx_m=DX)
     assert "\n" not in str(exc.value)
 
 
 def test_bad_files_raise(tmp_path, short_track):
     with pytest.raises(T.TrackError, match="cannot read"):
-        T.load_alignment(tmp_path / "missing.csv", dx_m=DX)
+        track_io.load_alignment(tmp_path / "missing.csv", dx_m=DX)
     with pytest.raises(T.TrackError, match=r"\.csv or \.npz"):
-        T.load_alignment(tmp_path / "a.txt", dx_m=DX)
+        track_io.load_alignment(tmp_path / "a.txt", dx_m=DX)
     with pytest.raises(T.TrackError, match=r"\.csv or \.npz"):
-        T.save_alignment(tmp_path / "a.txt", short_track)
+        track_io.save_alignment(tmp_path / "a.txt", short_track)
     np.savez(tmp_path / "w.npz", distance_m=np.arange(5.0))
     with pytest.raises(T.TrackError, match="missing array"):
-        T.load_alignment(tmp_path / "w.npz", dx_m=DX)
+        track_io.load_alignment(tmp_path / "w.npz", dx_m=DX)
     (tmp_path / "junk.npz").write_bytes(b"not a zip")
     with pytest.raises(T.TrackError, match="cannot read"):
-        T.load_alignment(tmp_path / "junk.npz", dx_m=DX)
+        track_io.load_alignment(tmp_path / "junk.npz", dx_m=DX)
     with pytest.raises(T.TrackError, match="step must be positive"):
         T.track_from_samples(np.arange(10.0), np.zeros(10), dx_m=0.0)

@@ -63,11 +63,13 @@ def run(args) -> int:
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
+        from railjax.plotting import plot_campbell
+
         # The Campbell diagram needs more than the requested speeds to show trends.
         lo, hi = float(min(speeds_kmh.min(), 20.0)), float(max(speeds_kmh.max(), 300.0))
         curve = M.modes_vs_speed(params, np.linspace(lo, min(hi, _SPEED_MAX_KMH), 60) / 3.6)
         fig, axes = plt.subplots(2, 1, figsize=(8, 7), sharex=True, layout="constrained")
-        M.plot_campbell(curve, axes=axes)
+        plot_campbell(curve, axes=axes)
         if crit.found:
             for ax in axes:
                 ax.axvline(crit.speed_kmh, color="r", ls="--", lw=0.8)

@@ -62,20 +62,21 @@ def _check_args(args) -> None:
         raise CliError(f"--sigma-mm must be a positive number of mm, got {args.sigma_mm:g}")
 
 
-def run(args) -> int:
-    """Execute ``railjax track``; returns the exit status."""
-    _check_args(args)
+def _make_track(args):
+    """``(track, sigma_m, quality, seed)``: the loaded or synthesised alignment, written if asked.
+
+    ``sigma_m``, ``quality`` and ``seed`` are ``None`` for a loaded track.
+    """
     import jax
-    import numpy as np
 
     from railjax import track as T
+    from railjax import track_io
 
     try:
         if args.from_csv is not None:
             taper = 0.0 if args.taper_m is None else args.taper_m
-            tr = T.load_alignment(args.from_csv, dx_m=args.dx_m, taper_m=taper)
-            sigma = None
-            quality, seed = None, None
+            tr = track_io.load_alignment(args.from_csv, dx_m=args.dx_m, taper_m=taper)
+            sigma, quality, seed = None, None, None
         else:
             sigma = T.quality_sigma(args.quality, args.vmax_kmh)
             if args.sigma_mm is not None:
@@ -90,12 +91,42 @@ def run(args) -> int:
             )
             quality, seed = args.quality, args.seed
         if args.out is not None:
-            T.save_alignment(args.out, tr)
+            track_io.save_alignment(args.out, tr)
     except T.TrackError as exc:
         raise CliError(str(exc)) from None
     except OSError as exc:
         raise CliError(f"cannot write {args.out}: {exc.strerror or exc}") from None
+    return tr, sigma, quality, seed
 
+
+def _write_plot(path: Path, tr, sigma_m: float) -> None:
+    """The two-panel figure of the alignment (see :func:`railjax.plotting.plot_alignment`)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from railjax.plotting import plot_alignment
+
+    fig, axes = plt.subplots(2, 1, figsize=(8, 7), layout="constrained")
+    plot_alignment(tr, sigma_m=sigma_m, axes=axes)
+    try:
+        fig.savefig(path, dpi=120)
+    except OSError as exc:
+        raise CliError(f"cannot write {path}: {exc.strerror or exc}") from None
+    finally:
+        plt.close(fig)
+    log(f"wrote {path}")
+
+
+def run(args) -> int:
+    """Execute ``railjax track``; returns the exit status."""
+    _check_args(args)
+    import numpy as np
+
+    from railjax import track as T
+
+    tr, sigma, quality, seed = _make_track(args)
     dx = float(np.asarray(tr.dx))
     d1 = np.asarray(T.band_pass(tr.stationary_values(), dx))
     sigma_d1_mm = float(np.std(d1)) * 1e3
@@ -103,21 +134,7 @@ def run(args) -> int:
     length_m = float(np.asarray(tr.length_m))
 
     if args.plot is not None:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        fig, axes = plt.subplots(2, 1, figsize=(8, 7), layout="constrained")
-        target = sigma if sigma is not None else sigma_d1_mm * 1e-3
-        T.plot_alignment(tr, sigma_m=target, axes=axes)
-        try:
-            fig.savefig(args.plot, dpi=120)
-        except OSError as exc:
-            raise CliError(f"cannot write {args.plot}: {exc.strerror or exc}") from None
-        finally:
-            plt.close(fig)
-        log(f"wrote {args.plot}")
+        _write_plot(args.plot, tr, sigma if sigma is not None else sigma_d1_mm * 1e-3)
     if args.out is not None:
         log(f"wrote {args.out}")
 
