@@ -21,7 +21,10 @@ Symbols and units:
 * ``lam`` eigenvalue [1/s]; damped natural frequency ``f = |Im lam| / (2 pi)`` [Hz] (the one read
   off a time history), undamped ``f_n = |lam| / (2 pi)`` [Hz], damping ratio
   ``zeta = -Re lam / |lam|`` [1]. ``zeta <= 0`` is an unstable mode.
-* ``speed`` [m/s] is traced: sweeping speeds never recompiles.
+* Speeds: every public function takes and returns ``speed_kmh`` [km/h] (checked against
+  :data:`railjax.units.SPEED_MIN_KMH`-:data:`railjax.units.SPEED_MAX_KMH` where concrete); the
+  vector field gets ``speed`` [m/s], converted by :mod:`railjax.units`. The speed is traced:
+  sweeping speeds never recompiles.
 
 Mode shapes are labelled by their **kinetic-energy distribution**: for an eigenvector ``v`` the
 share of DOF ``i`` is ``m_i |v_dq_i|^2`` (``v_dq = lam * v_q`` are the velocity entries of ``v``;
@@ -37,11 +40,11 @@ Batching: :func:`spectrum` acts on one speed and is pure; :func:`modes_vs_speed`
 speeds inside one ``jit``. ``jnp.linalg.eig`` runs on the CPU backend only.
 
 Example:
-    >>> import railjax
-    >>> from railjax.modes import modes, critical_speed
-    >>> p = railjax.load_preset("dumitriu2016")
-    >>> ms = modes(p, 200 / 3.6)  # doctest: +SKIP
-    >>> print(ms.table())  # doctest: +SKIP
+    >>> import railjax; _ = railjax.configure()
+    >>> from railjax.modes import modes
+    >>> ms = modes(railjax.load_preset("dumitriu2016"), 200.0)
+    >>> print(ms.table().splitlines()[0])  # doctest: +ELLIPSIS
+    speed 200 km/h: ... oscillatory modes, ... real, max Re(lam) -... 1/s
 """
 
 from __future__ import annotations
@@ -57,17 +60,14 @@ import numpy as np
 
 from railjax import conventions as cv
 from railjax.dynamics import PreparedModel, initial_state, make_vector_field, prepare
+from railjax.errors import ConfigError
 from railjax.options import ModelOptions
 from railjax.params import VehicleParams
 from railjax.track import Track
+from railjax.units import SPEED_MAX_KMH, SPEED_MIN_KMH, check_speeds_kmh, kmh_to_ms, ms_to_kmh
 
 KALKER = ModelOptions(creep_law="kalker")
 """The default options of the linearisation: linear Kalker creep law."""
-
-SPEED_MAX_KMH = 600.0
-"""Upper end of the critical-speed search [km/h] (and of the CLI's accepted speeds)."""
-SPEED_MIN_KMH = 5.0
-"""Lower end of the critical-speed search [km/h]."""
 
 # Body kind and DOF kind of each of the 21 DOFs (order of conventions.DOF_LABELS).
 _BODY_KIND = ("carbody",) * 3 + ("bogie",) * 6 + ("wheelset",) * 12
@@ -85,35 +85,40 @@ def zero_track(n: int = 4, dx: float = 1.0) -> Track:
     return Track(values=jnp.zeros(n), slopes=jnp.zeros(n), dx=jnp.asarray(dx, dtype=jnp.float64))
 
 
-def jacobian(model: PreparedModel, speed, options: ModelOptions = KALKER) -> jax.Array:
-    """(38, 38) state Jacobian ``A`` [1/s, ...] of the vector field at the centred equilibrium.
-
-    Args:
-        model: from :func:`railjax.dynamics.prepare`.
-        speed: scalar speed [m/s] (may be traced).
-        options: static model choices; linear Kalker by default (see the module docstring).
-    """
+def _jacobian_si(model: PreparedModel, speed, options: ModelOptions) -> jax.Array:
+    """:func:`jacobian` at ``speed`` [m/s] (the vector field's unit)."""
     vector_field = make_vector_field(options)
     args = (model, zero_track(), jnp.asarray(speed, dtype=jnp.float64))
     t0 = jnp.zeros(())
     return jax.jacfwd(lambda s: vector_field(t0, s, args))(initial_state())
 
 
-def linearise(params: VehicleParams, speed, options: ModelOptions = KALKER) -> jax.Array:
+def jacobian(model: PreparedModel, speed_kmh, options: ModelOptions = KALKER) -> jax.Array:
+    """(38, 38) state Jacobian ``A`` [1/s, ...] of the vector field at the centred equilibrium.
+
+    Args:
+        model: from :func:`railjax.dynamics.prepare`.
+        speed_kmh: scalar speed [km/h] (may be traced; not range-checked).
+        options: static model choices; linear Kalker by default (see the module docstring).
+    """
+    return _jacobian_si(model, kmh_to_ms(jnp.asarray(speed_kmh, dtype=jnp.float64)), options)
+
+
+def linearise(params: VehicleParams, speed_kmh, options: ModelOptions = KALKER) -> jax.Array:
     """(38, 38) Jacobian ``A`` of the model at the centred equilibrium, ``d(state)/dt = A state``.
 
     Args:
         params: vehicle parameters.
-        speed: scalar speed [m/s] (> 0; may be traced).
+        speed_kmh: scalar speed [km/h] (> 0; may be traced).
         options: static model choices; linear Kalker by default.
 
-    Example:
-        >>> import railjax
-        >>> A = linearise(railjax.load_preset(), 100 / 3.6)  # doctest: +SKIP
-        >>> A.shape  # doctest: +SKIP
+    Example (shapes only, which costs no compilation; ``jax.jit(linearise)`` for the numbers):
+        >>> import jax
+        >>> import railjax; _ = railjax.configure()
+        >>> jax.eval_shape(linearise, railjax.load_preset(), 100.0).shape
         (38, 38)
     """
-    return jacobian(prepare(params), speed, options)
+    return jacobian(prepare(params), speed_kmh, options)
 
 
 @jax.tree_util.register_dataclass
@@ -134,15 +139,9 @@ class Spectrum:
     sway: jax.Array
 
 
-def spectrum(model: PreparedModel, speed, options: ModelOptions = KALKER) -> Spectrum:
-    """Eigenvalues and kinetic-energy shares at one speed (pure; jit/vmap over ``speed``).
-
-    Args:
-        model: from :func:`railjax.dynamics.prepare`.
-        speed: scalar speed [m/s].
-        options: static model choices.
-    """
-    a = jacobian(model, speed, options)
+def _spectrum_si(model: PreparedModel, speed, options: ModelOptions) -> Spectrum:
+    """:func:`spectrum` at ``speed`` [m/s]."""
+    a = _jacobian_si(model, speed, options)
     lam, vec = jnp.linalg.eig(a)
     vel = vec[cv.N_Q : 2 * cv.N_Q, :]  # velocity entries: lam times the position entries
     spin = vec[2 * cv.N_Q :, :]
@@ -160,29 +159,48 @@ def spectrum(model: PreparedModel, speed, options: ModelOptions = KALKER) -> Spe
     return Spectrum(eigenvalues=lam, shares=shares.T, sway=sway)
 
 
-@functools.partial(jax.jit, static_argnames=("options",))
-def _spectrum_jit(model, speed, options):
-    return spectrum(model, speed, options)
+def spectrum(model: PreparedModel, speed_kmh, options: ModelOptions = KALKER) -> Spectrum:
+    """Eigenvalues and kinetic-energy shares at one speed (pure; jit/vmap over ``speed_kmh``).
+
+    Args:
+        model: from :func:`railjax.dynamics.prepare`.
+        speed_kmh: scalar speed [km/h] (may be traced; not range-checked).
+        options: static model choices.
+    """
+    return _spectrum_si(model, kmh_to_ms(jnp.asarray(speed_kmh, dtype=jnp.float64)), options)
 
 
+# The compiled driver takes m/s: the km/h -> m/s conversion is done on the host, once.
 @functools.partial(jax.jit, static_argnames=("options",))
 def _spectra_jit(model, speeds, options):
-    return jax.vmap(lambda v: spectrum(model, v, options))(speeds)
+    return jax.vmap(lambda v: _spectrum_si(model, v, options))(speeds)
 
 
-def spectra(params: VehicleParams, speeds, options: ModelOptions = KALKER) -> Spectrum:
+def _spectrum_at(model: PreparedModel, speed: float, options: ModelOptions) -> Spectrum:
+    """The numpy :class:`Spectrum` at one ``speed`` [m/s], by the batch-of-one program.
+
+    :func:`modes` compiles the same program, so a search point costs a call, not a compilation.
+    """
+    out = _spectra_jit(model, jnp.asarray(np.array([speed], dtype=float)), options)
+    return jax.tree_util.tree_map(lambda a: np.asarray(a)[0], out)
+
+
+def spectra(params: VehicleParams, speeds_kmh, options: ModelOptions = KALKER) -> Spectrum:
     """Array form over speeds: a :class:`Spectrum` with a leading ``(n,)`` axis, one jit call.
 
     Args:
         params: vehicle parameters.
-        speeds: (n,) speeds [m/s], each > 0.
+        speeds_kmh: (n,) speeds [km/h], each in
+            [:data:`~railjax.units.SPEED_MIN_KMH`, :data:`~railjax.units.SPEED_MAX_KMH`].
         options: static model choices.
 
     Returns:
         numpy arrays: ``eigenvalues (n, 38)``, ``shares (n, 38, 21)``, ``sway (n, 38)``.
+
+    Raises:
+        railjax.ConfigError: a speed outside the accepted range, or none at all.
     """
-    speeds = np.atleast_1d(np.asarray(speeds, dtype=float))
-    _check_speed(speeds)
+    speeds = kmh_to_ms(check_speeds_kmh(speeds_kmh, name="speeds_kmh"))
     out = _spectra_jit(prepare(params), jnp.asarray(speeds), options)
     return jax.tree_util.tree_map(np.asarray, out)
 
@@ -220,7 +238,7 @@ class ModeSet:
     Oscillatory modes (one per complex-conjugate pair, ``Im lam > 0``), sorted by damped frequency:
 
     Attributes:
-        speed: speed [m/s].
+        speed_kmh: speed [km/h].
         eigenvalues: (n,) complex eigenvalues [1/s] of the oscillatory modes.
         frequency_hz: (n,) damped natural frequency ``|Im lam| / 2 pi`` [Hz].
         undamped_frequency_hz: (n,) ``|lam| / 2 pi`` [Hz].
@@ -234,7 +252,7 @@ class ModeSet:
         max_real_part: largest real part of all non-neutral eigenvalues [1/s] (< 0: stable).
     """
 
-    speed: float
+    speed_kmh: float
     eigenvalues: np.ndarray
     frequency_hz: np.ndarray
     undamped_frequency_hz: np.ndarray
@@ -246,11 +264,6 @@ class ModeSet:
     real_dominant: tuple[str, ...]
     n_neutral: int
     max_real_part: float
-
-    @property
-    def speed_kmh(self) -> float:
-        """Speed [km/h]."""
-        return self.speed * 3.6
 
     @property
     def stable(self) -> bool:
@@ -302,8 +315,8 @@ def _classify(lam: np.ndarray):
     return neutral, real, osc
 
 
-def mode_set(speed: float, spec: Spectrum) -> ModeSet:
-    """Build a :class:`ModeSet` from one speed's (unbatched, numpy) :class:`Spectrum`."""
+def mode_set(speed_kmh: float, spec: Spectrum) -> ModeSet:
+    """The :class:`ModeSet` at ``speed_kmh`` [km/h] from its unbatched numpy :class:`Spectrum`."""
     lam = np.asarray(spec.eigenvalues)
     shares = np.asarray(spec.shares)
     sway = np.asarray(spec.sway)
@@ -316,7 +329,7 @@ def mode_set(speed: float, spec: Spectrum) -> ModeSet:
     active = lam[~neutral]
     mag = np.abs(lam)
     return ModeSet(
-        speed=float(speed),
+        speed_kmh=float(speed_kmh),
         eigenvalues=lam[idx],
         frequency_hz=lam.imag[idx] / (2 * np.pi),
         undamped_frequency_hz=mag[idx] / (2 * np.pi),
@@ -331,15 +344,19 @@ def mode_set(speed: float, spec: Spectrum) -> ModeSet:
     )
 
 
-def modes(params: VehicleParams, speed: float, options: ModelOptions = KALKER) -> ModeSet:
-    """Modes of the car linearised at ``speed`` [m/s] (> 0), sorted by damped frequency.
+def modes(params: VehicleParams, speed_kmh: float, options: ModelOptions = KALKER) -> ModeSet:
+    """Modes of the car linearised at ``speed_kmh`` [km/h], sorted by damped frequency.
+
+    Raises:
+        railjax.ConfigError: speed outside the accepted range (see :func:`spectra`).
 
     Example:
-        >>> import railjax
-        >>> ms = modes(railjax.load_preset(), 100 / 3.6)  # doctest: +SKIP
-        >>> print(ms.table())  # doctest: +SKIP
+        >>> import railjax; _ = railjax.configure()
+        >>> ms = modes(railjax.load_preset(), 100.0)
+        >>> ms.speed_kmh, ms.stable
+        (100.0, True)
     """
-    return modes_vs_speed(params, [speed], options).mode_sets[0]
+    return modes_vs_speed(params, [speed_kmh], options).mode_sets[0]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -347,12 +364,12 @@ class ModesVsSpeed:
     """Modes at several speeds (Campbell-diagram data).
 
     Attributes:
-        speeds: (n,) speeds [m/s].
+        speeds_kmh: (n,) speeds [km/h].
         spectrum: the :class:`Spectrum` arrays with a leading ``(n,)`` speed axis (numpy).
         mode_sets: one :class:`ModeSet` per speed.
     """
 
-    speeds: np.ndarray
+    speeds_kmh: np.ndarray
     spectrum: Spectrum
     mode_sets: tuple[ModeSet, ...]
 
@@ -363,26 +380,24 @@ class ModesVsSpeed:
 
 
 def modes_vs_speed(
-    params: VehicleParams, speeds: Sequence[float], options: ModelOptions = KALKER
+    params: VehicleParams, speeds_kmh: Sequence[float], options: ModelOptions = KALKER
 ) -> ModesVsSpeed:
-    """Modes at each of ``speeds (n,)`` [m/s] (vmapped in one compiled call).
+    """Modes at each of ``speeds_kmh (n,)`` [km/h] (vmapped in one compiled call).
 
     Modes are not tracked across speeds: each speed's modes are sorted by frequency and carry
     their label, which is what a Campbell diagram coloured by label needs
     (:func:`railjax.plotting.plot_campbell`).
+
+    Raises:
+        railjax.ConfigError: a speed outside the accepted range (see :func:`spectra`).
     """
-    speeds = np.atleast_1d(np.asarray(speeds, dtype=float))
-    spec = spectra(params, speeds, options)
+    speeds_kmh = check_speeds_kmh(speeds_kmh, name="speeds_kmh")
+    spec = spectra(params, speeds_kmh, options)
     sets = tuple(
-        mode_set(v, jax.tree_util.tree_map(lambda a, i=i: a[i], spec)) for i, v in enumerate(speeds)
+        mode_set(v, jax.tree_util.tree_map(lambda a, i=i: a[i], spec))
+        for i, v in enumerate(speeds_kmh)
     )
-    return ModesVsSpeed(speeds=speeds, spectrum=spec, mode_sets=sets)
-
-
-def _check_speed(speeds) -> None:
-    s = np.asarray(speeds, dtype=float)
-    if s.size == 0 or not np.all(np.isfinite(s)) or np.any(s <= 0):
-        raise ValueError(f"speeds must be positive and finite [m/s], got {np.ravel(s).tolist()}")
+    return ModesVsSpeed(speeds_kmh=speeds_kmh, spectrum=spec, mode_sets=sets)
 
 
 # --- critical speed ---------------------------------------------------------------------------
@@ -401,104 +416,127 @@ class CriticalSpeed:
     """Result of :func:`find_critical_speed`.
 
     Attributes:
-        speed: linear critical speed [m/s]; ``inf`` when none was found in the search range.
-        found: whether a zero crossing of ``max Re lam`` was bracketed in ``[v_min, v_max]``.
+        speed_kmh: linear critical speed [km/h]; ``inf`` when none was found in the search range.
+        found: whether a zero crossing of ``max Re lam`` was bracketed in
+            ``[v_min_kmh, v_max_kmh]``.
         unstable_at_v_min: the car is already unstable at the lowest speed searched
-            (``speed`` is then ``v_min``, ``found`` False).
-        v_min, v_max: the search range [m/s].
+            (``speed_kmh`` is then ``v_min_kmh``, ``found`` False).
+        v_min_kmh, v_max_kmh: the search range [km/h].
         mode: body label of the least-damped mode at the critical speed (``""`` if not found).
         frequency_hz: its damped frequency there [Hz] (0 for a real, divergent mode; nan if not
             found).
-        margin: ``max Re lam`` [1/s] at ``v_max`` when not found (how far from instability).
+        margin: ``max Re lam`` [1/s] at ``v_max_kmh`` when not found (how far from instability).
     """
 
-    speed: float
+    speed_kmh: float
     found: bool
     unstable_at_v_min: bool
-    v_min: float
-    v_max: float
+    v_min_kmh: float
+    v_max_kmh: float
     mode: str
     frequency_hz: float
     margin: float
 
-    @property
-    def speed_kmh(self) -> float:
-        """Critical speed [km/h] (``inf`` if not found)."""
-        return self.speed * 3.6
+
+def _check_search_range(v_min_kmh, v_max_kmh) -> None:
+    check_speeds_kmh([v_min_kmh, v_max_kmh], name="critical-speed search range")
+    if not v_min_kmh < v_max_kmh:
+        raise ConfigError(
+            f"critical-speed search needs v_min_kmh < v_max_kmh, got {v_min_kmh:g}, {v_max_kmh:g}"
+        )
+
+
+def _scan(model, grid, options) -> np.ndarray:
+    """(n,) ``max Re lam`` at each speed of ``grid (n,)`` [m/s].
+
+    One call per speed of the compiled batch-of-one program: compiling a batch of ``n`` costs
+    seconds, the ``n`` calls a fraction of one.
+    """
+    return _max_real_part(np.stack([_spectrum_at(model, v, options).eigenvalues for v in grid]))
+
+
+def _bisect(model, lo: float, hi: float, tol: float, options) -> float:
+    """Midpoint [m/s] of the bracket ``[lo, hi]`` of the zero crossing, narrowed to ``tol``."""
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        if _max_real_part(_spectrum_at(model, mid, options).eigenvalues)[0] >= 0:
+            hi = mid
+        else:
+            lo = mid
+    return 0.5 * (lo + hi)
 
 
 def find_critical_speed(
     params: VehicleParams,
-    v_min: float = SPEED_MIN_KMH / 3.6,
-    v_max: float = SPEED_MAX_KMH / 3.6,
+    v_min_kmh: float = SPEED_MIN_KMH,
+    v_max_kmh: float = SPEED_MAX_KMH,
     *,
     n_grid: int = 120,
-    tol: float = 0.1 / 3.6,
+    tol_kmh: float = 0.1,
     options: ModelOptions = KALKER,
 ) -> CriticalSpeed:
     """Linear critical speed: the lowest speed at which ``max Re lam`` of ``A`` reaches zero.
 
     The largest real part over all non-neutral eigenvalues (oscillatory ones: hunting; real ones:
-    divergence) is scanned on a uniform grid of ``n_grid`` speeds in ``[v_min, v_max]`` (one
-    vmapped call), the first sign change is bracketed and refined by bisection to ``tol``. A
-    window of instability narrower than the grid step (about 5 km/h by default) can be missed.
+    divergence) is scanned on a uniform grid of ``n_grid`` speeds in ``[v_min_kmh, v_max_kmh]``,
+    the first sign change is bracketed and refined by bisection to ``tol_kmh``. A window of
+    instability narrower than the grid step (about 5 km/h by default) can be missed.
 
     Args:
         params: vehicle parameters.
-        v_min: lower end of the search range [m/s] (default 5 km/h).
-        v_max: upper end [m/s] (default 600 km/h).
+        v_min_kmh: lower end of the search range [km/h] (default 5 km/h).
+        v_max_kmh: upper end [km/h] (default 600 km/h).
         n_grid: grid points of the bracketing scan.
-        tol: width of the final bracket [m/s] (default 0.1 km/h).
+        tol_kmh: width of the final bracket [km/h].
         options: static model choices (linear Kalker by default).
+
+    Raises:
+        railjax.ConfigError: a search bound outside the accepted speeds, or
+            ``v_min_kmh >= v_max_kmh``.
     """
-    if not (0 < v_min < v_max and math.isfinite(v_max)):
-        raise ValueError(f"need 0 < v_min < v_max [m/s], got {v_min!r}, {v_max!r}")
+    _check_search_range(v_min_kmh, v_max_kmh)
+    v_min, v_max, tol = kmh_to_ms(v_min_kmh), kmh_to_ms(v_max_kmh), kmh_to_ms(tol_kmh)
     grid = np.linspace(v_min, v_max, int(n_grid))
     model = prepare(params)
-    lam = np.asarray(_spectra_jit(model, jnp.asarray(grid), options).eigenvalues)
-    g = _max_real_part(lam)
-    if g[0] >= 0:
-        ms = _mode_set_at(model, v_min, options)
-        return CriticalSpeed(
-            v_min, False, True, v_min, v_max, _least_damped(ms)[0], _least_damped(ms)[1], g[0]
-        )
+    g = _scan(model, grid, options)
     above = np.flatnonzero(g >= 0)
-    if above.size == 0:
-        return CriticalSpeed(math.inf, False, False, v_min, v_max, "", math.nan, float(g[-1]))
-    lo, hi = float(grid[above[0] - 1]), float(grid[above[0]])
-    while hi - lo > tol:
-        mid = 0.5 * (lo + hi)
-        lam_mid = np.asarray(_spectrum_jit(model, jnp.asarray(mid), options).eigenvalues)
-        if _max_real_part(lam_mid)[0] >= 0:
-            hi = mid
-        else:
-            lo = mid
-    v_crit = 0.5 * (lo + hi)
+    if g[0] >= 0:  # unstable from the start of the range
+        v_crit, found, margin = v_min, False, float(g[0])
+    elif above.size:
+        v_crit = _bisect(model, float(grid[above[0] - 1]), float(grid[above[0]]), tol, options)
+        found, margin = True, 0.0
+    else:
+        return CriticalSpeed(
+            math.inf, False, False, v_min_kmh, v_max_kmh, "", math.nan, float(g[-1])
+        )
     mode, freq = _least_damped(_mode_set_at(model, v_crit, options))
-    return CriticalSpeed(v_crit, True, False, v_min, v_max, mode, freq, 0.0)
+    return CriticalSpeed(
+        ms_to_kmh(v_crit), found, not found, v_min_kmh, v_max_kmh, mode, freq, margin
+    )
 
 
 def critical_speed(
     params: VehicleParams,
-    v_min: float = SPEED_MIN_KMH / 3.6,
-    v_max: float = SPEED_MAX_KMH / 3.6,
+    v_min_kmh: float = SPEED_MIN_KMH,
+    v_max_kmh: float = SPEED_MAX_KMH,
     options: ModelOptions = KALKER,
 ) -> float:
-    """Linear critical speed [m/s], ``math.inf`` if stable up to ``v_max`` (default 600 km/h).
+    """Linear critical speed [km/h], ``math.inf`` if stable up to ``v_max_kmh`` (600 by default).
 
     See :func:`find_critical_speed` for the method and the details of the result (which mode,
-    whether the car is already unstable at ``v_min``).
+    whether the car is already unstable at ``v_min_kmh``).
 
     Example:
-        >>> import railjax
-        >>> v = critical_speed(railjax.load_preset())  # doctest: +SKIP
+        >>> import railjax; _ = railjax.configure()
+        >>> critical_speed(railjax.load_preset(), 100.0, 300.0) < 300.0
+        True
     """
-    return find_critical_speed(params, v_min, v_max, options=options).speed
+    return find_critical_speed(params, v_min_kmh, v_max_kmh, options=options).speed_kmh
 
 
 def _mode_set_at(model, speed, options) -> ModeSet:
-    spec = _spectrum_jit(model, jnp.asarray(float(speed)), options)
-    return mode_set(speed, jax.tree_util.tree_map(np.asarray, spec))
+    """The :class:`ModeSet` at ``speed`` [m/s] (a point of the search)."""
+    return mode_set(ms_to_kmh(speed), _spectrum_at(model, float(speed), options))
 
 
 def _least_damped(ms: ModeSet) -> tuple[str, float]:

@@ -168,7 +168,7 @@ def _json_clean(obj: Any) -> Any:
 def _modal(params: VehicleParams, speeds_kmh) -> tuple[dict, dict]:
     from railjax.modes import find_critical_speed, modes_vs_speed
 
-    res = modes_vs_speed(params, np.asarray(speeds_kmh, float) / 3.6)
+    res = modes_vs_speed(params, speeds_kmh)
     out = {}
     for v, ms in zip(speeds_kmh, res.mode_sets, strict=True):
         out[_speed_key(v)] = [

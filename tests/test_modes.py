@@ -16,8 +16,7 @@ from railjax import modes as M
 from railjax.cli import main
 from railjax.creep import contact_patch
 from railjax.suspension import suspension_matrices
-
-KMH = 1 / 3.6
+from railjax.units import kmh_to_ms, ms_to_kmh
 
 
 @pytest.fixture(scope="module")
@@ -26,7 +25,7 @@ def ref():
 
 
 def test_suspension_rows_of_jacobian_equal_assembled_matrices(ref):
-    a = np.asarray(jax.jit(M.linearise)(ref, 100 * KMH))
+    a = np.asarray(jax.jit(M.linearise)(ref, 100.0))
     m = suspension_matrices(ref)
     inv_m = 1 / np.asarray(m.mass)
     k_tot = np.asarray(m.stiffness + m.gravity)
@@ -47,7 +46,7 @@ def test_suspension_rows_of_jacobian_equal_assembled_matrices(ref):
 
 
 def test_reference_car_modes(ref):
-    res = M.modes_vs_speed(ref, np.array([30.0, 100.0, 200.0]) * KMH)
+    res = M.modes_vs_speed(ref, np.array([30.0, 100.0, 200.0]))
     for ms in res.mode_sets:
         # With primary suspension and creep, no eigenvalue is neutral.
         assert ms.n_neutral == 0
@@ -88,9 +87,9 @@ def test_klingel_wavelength_of_free_wheelset(ref, roll_coeff):
     r0, e0, lam = float(c.r0), float(c.e0), float(c.conicity)
     l_w = 2 * math.pi * math.sqrt(r0 * e0 / lam)
     want = l_w * math.sqrt(1 + r0 * roll_coeff / e0)
-    speed = 5.0  # low speed: inertia and gyroscopic terms small against the creep forces
-    ms = M.modes(p, speed)
-    wavelength = speed / _kinematic_frequency(ms)
+    speed_kmh = 18.0  # low speed: inertia and gyroscopic terms small against the creep forces
+    ms = M.modes(p, speed_kmh)
+    wavelength = kmh_to_ms(speed_kmh) / _kinematic_frequency(ms)
     # Spec contact.md §1: 1 %; the finite creep coefficients leave about 0.01 % here.
     assert wavelength == pytest.approx(want, rel=1e-2)
     if roll_coeff:
@@ -117,8 +116,8 @@ def test_kinematic_wavelength_of_rigid_bogie(ref):
     # + f22 a_b^2 dyaw/V = 0, so L_t = L_w sqrt(1 + (f22/f11) (a_b/e0)^2); the spec's
     # L_w sqrt(1 + (a_b/e0)^2) is the f11 = f22 case.
     want = l_w * math.sqrt(1 + f22_over_f11 * (a_b / e0) ** 2)
-    speed = 5.0
-    wavelength = speed / _kinematic_frequency(M.modes(p, speed))
+    speed_kmh = 18.0
+    wavelength = kmh_to_ms(speed_kmh) / _kinematic_frequency(M.modes(p, speed_kmh))
     # 1 % as for the free wheelset; finite creep coefficients and the spin term leave ~0.01 %.
     assert wavelength == pytest.approx(want, rel=1e-2)
 
@@ -127,7 +126,7 @@ def test_critical_speed_is_a_zero_crossing(ref):
     # The reference car has a linear critical speed below 600 km/h (bogie hunting, ~233 km/h).
     crit = M.find_critical_speed(ref)
     assert crit.found and not crit.unstable_at_v_min
-    below, above = M.spectra(ref, [crit.speed - 1 * KMH, crit.speed + 1 * KMH]).eigenvalues
+    below, above = M.spectra(ref, [crit.speed_kmh - 1.0, crit.speed_kmh + 1.0]).eigenvalues
     # Bisection to 0.1 km/h: 1 km/h either side lies on each side of the crossing.
     assert np.max(below.real) < 0 < np.max(above.real)
     # The crossing mode oscillates (hunting), it is not a real divergence.
@@ -137,12 +136,40 @@ def test_critical_speed_is_a_zero_crossing(ref):
 def test_critical_speed_not_found_flags():
     # Search below any plausible critical speed: flagged as stable, speed inf.
     p = railjax.load_preset()
-    crit = M.find_critical_speed(p, 10 * KMH, 40 * KMH, n_grid=2)
-    assert not crit.found and crit.speed == math.inf and crit.margin < 0
+    crit = M.find_critical_speed(p, 10.0, 40.0, n_grid=2)
+    assert not crit.found and crit.speed_kmh == math.inf and crit.margin < 0
+    assert (crit.v_min_kmh, crit.v_max_kmh) == (10.0, 40.0)
+
+
+@pytest.mark.parametrize("speeds_kmh", [[1.0], [100.0, 700.0], [float("nan")], []])
+def test_speeds_outside_the_accepted_range_raise(ref, speeds_kmh):
+    with pytest.raises(railjax.ConfigError, match="speed"):
+        M.modes_vs_speed(ref, speeds_kmh)
+
+
+def test_bad_critical_speed_search_range_raises(ref):
+    with pytest.raises(railjax.ConfigError, match="v_min_kmh < v_max_kmh"):
+        M.find_critical_speed(ref, 300.0, 100.0)
+    with pytest.raises(railjax.ConfigError, match="outside"):
+        M.find_critical_speed(ref, 1.0, 100.0)
+
+
+def test_speeds_in_kmh_match_the_si_core(ref):
+    # The public km/h functions and the SI vector field agree: the Jacobian at 100 km/h is the one
+    # at the same speed in m/s, and the mode sets report the speed they were asked for.
+    model = railjax.dynamics.prepare(ref)
+    a_kmh = np.asarray(jax.jit(M.jacobian)(model, 100.0))
+    a_si = np.asarray(jax.jit(M._jacobian_si, static_argnums=2)(model, kmh_to_ms(100.0), M.KALKER))
+    # Same matrix up to the one rounding of the speed conversion (inside or outside jit).
+    np.testing.assert_allclose(a_kmh, a_si, rtol=1e-13, atol=1e-13 * np.abs(a_si).max())
+    res = M.modes_vs_speed(ref, [50.0, 150.0])
+    assert [ms.speed_kmh for ms in res.mode_sets] == [50.0, 150.0]
+    assert res.speeds_kmh.tolist() == [50.0, 150.0]
+    assert ms_to_kmh(kmh_to_ms(150.0)) == pytest.approx(150.0, rel=1e-15)
 
 
 def test_vmap_over_speeds_equals_loop(ref):
-    speeds = np.array([40.0, 120.0, 250.0]) * KMH
+    speeds = np.array([40.0, 120.0, 250.0])
     batched = M.spectra(ref, speeds)
     model = railjax.dynamics.prepare(ref)
     for i, v in enumerate(speeds):
@@ -170,6 +197,7 @@ def test_cli_json(capsys):
     "argv",
     [
         ["--speed-kmh", "0"],
+        ["--speed-kmh", "4"],
         ["--speed-kmh", "700"],
         ["--speed-kmh", "fast"],
         ["--speed-kmh", "nan"],
@@ -200,9 +228,9 @@ def test_sway_labels_follow_the_roll_centre():
     from railjax.modes import linearise, modes
 
     params = railjax.load_preset()
-    a = np.asarray(linearise(params, 100.0 / 3.6))
+    a = np.asarray(linearise(params, 100.0))
     lam, vec = np.linalg.eig(a)
-    records = modes(params, 100.0 / 3.6).records()
+    records = modes(params, 100.0).records()
     checked = 0
     for rec in records:
         if "sway" not in rec["dominant"]:
@@ -212,3 +240,19 @@ def test_sway_labels_follow_the_roll_centre():
         assert (depth > 0) == (rec["dominant"] == "carbody lower sway"), rec
         checked += 1
     assert checked == 2
+
+
+def test_campbell_diagram(ref):
+    from matplotlib.figure import Figure
+
+    from railjax.plotting import plot_campbell
+
+    res = M.modes_vs_speed(ref, [60.0, 120.0, 180.0])
+    axes = Figure().subplots(2, 1)
+    ax_f, ax_z = plot_campbell(res, axes=axes, max_frequency_hz=None)
+    assert (ax_f, ax_z) == tuple(axes)
+    # One point per oscillatory mode and speed, at the speed in km/h.
+    n_modes = sum(len(ms.frequency_hz) for ms in res.mode_sets)
+    offsets = np.concatenate([c.get_offsets() for c in ax_f.collections])
+    assert len(offsets) == n_modes
+    assert set(offsets[:, 0]) == {60.0, 120.0, 180.0}
