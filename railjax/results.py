@@ -43,10 +43,18 @@ sweep's settings; for a single run the plan and speed) and ``parameters`` (``{na
 any attribute netCDF cannot hold (dicts, ``None``, booleans) and lists them in ``json_attrs``;
 :func:`load_dataset` decodes them back.
 
-Example:
-    >>> ds = sweep_to_dataset(result, params)  # doctest: +SKIP
-    >>> save_dataset(ds, "sweep.nc")  # doctest: +SKIP
-    >>> load_dataset("sweep.nc").acc_rms.median("seed")  # doctest: +SKIP
+Example (a sweep's dataset is ``sweep_to_dataset(result, params)``; here a small hand-made one):
+    >>> import tempfile, pathlib
+    >>> ds = xr.Dataset(
+    ...     {"acc_rms": (("seed", "point"), np.full((3, 3), 0.1), {"units": "m/s^2"})},
+    ...     attrs={"settings": {"save_rate_hz": None, "speeds_kmh": [100.0, 200.0]}},
+    ... )
+    >>> path = save_dataset(ds, pathlib.Path(tempfile.mkdtemp()) / "sweep.nc")
+    >>> back = load_dataset(path)
+    >>> back.attrs["settings"]
+    {'save_rate_hz': None, 'speeds_kmh': [100.0, 200.0]}
+    >>> back.acc_rms.median("seed").values.tolist()
+    [0.1, 0.1, 0.1]
 """
 
 from __future__ import annotations
@@ -63,9 +71,11 @@ import numpy as np
 import xarray as xr
 
 from railjax import conventions as cv
-from railjax import spectra
+from railjax import jsonio, spectra
 from railjax.engine import POINTS, STATUS_NAMES
 from railjax.params import UNITS, VehicleParams, to_dict
+from railjax.stats import finite_members, percentile_band
+from railjax.units import kmh_to_ms
 
 N_PEAKS = 5
 """Peaks kept per spectrum."""
@@ -122,7 +132,7 @@ def evaluated_samples(plan, n_samples: int) -> np.ndarray:
 
 def sampling_rates_hz(plan, speeds_kmh) -> np.ndarray:
     """Sampling rate [Hz] of the save grid at each speed: ``speed / (n_sub * step_m)``."""
-    return np.asarray(speeds_kmh, dtype=float) / 3.6 / (plan.n_sub * plan.step_m)
+    return kmh_to_ms(np.asarray(speeds_kmh, dtype=float)) / (plan.n_sub * plan.step_m)
 
 
 def sweep_psd(
@@ -413,21 +423,11 @@ def _encode_attrs(attrs: dict) -> dict:
         if _netcdf_ok(v):
             out[k] = v
         else:
-            out[k] = json.dumps(v, default=_json_default)
+            out[k] = jsonio.dumps(v)
             encoded.append(k)
     if encoded:
         out[_JSON_ATTRS] = ",".join(encoded)
     return out
-
-
-def _json_default(obj):
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, Path):
-        return str(obj)
-    raise TypeError(f"attribute value of type {type(obj).__name__} is not JSON serialisable")
 
 
 def _decode_attrs(attrs: dict) -> dict:
@@ -487,12 +487,20 @@ def load_dataset(path: str | os.PathLike) -> xr.Dataset:
 # --- summary -----------------------------------------------------------------------------------
 
 
-def _band(x: np.ndarray) -> dict[str, float | None]:
-    """Median, 5th and 95th percentile (numpy's linear rule) of a 1-D sample; None if empty."""
-    if x.size == 0:
-        return {"median": None, "p5": None, "p95": None}
-    p5, med, p95 = np.percentile(x, [5.0, 50.0, 95.0])
-    return {"median": float(med), "p5": float(p5), "p95": float(p95)}
+def _peaks(f, g) -> tuple[list[float], dict[str, list]]:
+    """Peaks of the summed (3, nf) PSD ``g`` [Hz], and each point's peaks with their levels."""
+    total = spectra.find_peaks(f, np.sum(g, axis=0), k=N_PEAKS)
+    peaks_hz = sorted(round(float(x), 4) for x in total.frequency if math.isfinite(x))
+    pk = spectra.find_peaks(f, g, k=N_PEAKS)
+    per_point = {
+        p: [
+            {"frequency_hz": round(float(fr), 4), "level": float(lv)}
+            for fr, lv in zip(pk.frequency[ip], pk.level[ip], strict=True)
+            if math.isfinite(fr)
+        ]
+        for ip, p in enumerate(POINTS)
+    }
+    return peaks_hz, per_point
 
 
 def summarise(result, *, segment_s: float = spectra.DEFAULT_SEGMENT_S) -> dict[str, Any]:
@@ -500,7 +508,8 @@ def summarise(result, *, segment_s: float = spectra.DEFAULT_SEGMENT_S) -> dict[s
 
     Statistics are over the **non-diverged** seeds (``n_failed`` counts the others): median, 5th
     and 95th percentiles (numpy's linear interpolation) of the max and rms floor accelerations
-    [m/s^2] at each point, and the median and 95th percentile of the max |u| per wheelset [mm].
+    [m/s^2] at each point (:func:`railjax.stats.percentile_band`: non-finite values are left out
+    too), and the median and 95th percentile of the max |u| per wheelset [mm] (same rule).
     ``spectral_peaks_hz`` lists, by increasing frequency, the peaks (0.3-20 Hz, 3 dB prominence,
     within 30 dB of the band's maximum, at most 5; rounded to 1e-4 Hz) of the seed-averaged PSD
     summed over the three points (the total floor vibration power); ``spectral_peaks`` gives each
@@ -530,30 +539,17 @@ def summarise(result, *, segment_s: float = spectra.DEFAULT_SEGMENT_S) -> dict[s
             ok = ~diverged[iq, iv]
             points = {
                 p: {
-                    "max": _band(acc_max[iq, iv, ok, ip]),
-                    "rms": _band(acc_rms[iq, iv, ok, ip]),
+                    "max": percentile_band(acc_max[iq, iv, :, ip], where=ok),
+                    "rms": percentile_band(acc_rms[iq, iv, :, ip], where=ok),
                 }
                 for ip, p in enumerate(POINTS)
             }
-            u_ok = u_max[iq, iv, ok] * 1e3  # (n_ok, 4) [mm]
-            if u_ok.shape[0]:
-                u_med = np.median(u_ok, axis=0).tolist()
-                u_p95 = np.percentile(u_ok, 95.0, axis=0).tolist()
-            else:
-                u_med = u_p95 = [None] * u_max.shape[-1]
-            peaks_hz: list[float] = []
-            per_point: dict[str, list] = {p: [] for p in POINTS}
-            if psd is not None:
-                g = psd[iq, iv]  # (3, nf)
-                total = spectra.find_peaks(f, np.sum(g, axis=0), k=N_PEAKS)
-                peaks_hz = sorted(round(float(x), 4) for x in total.frequency if math.isfinite(x))
-                pk = spectra.find_peaks(f, g, k=N_PEAKS)
-                for ip, p in enumerate(POINTS):
-                    per_point[p] = [
-                        {"frequency_hz": round(float(fr), 4), "level": float(lv)}
-                        for fr, lv in zip(pk.frequency[ip], pk.level[ip], strict=True)
-                        if math.isfinite(fr)
-                    ]
+            u_mm = [finite_members(u_max[iq, iv, :, j] * 1e3, ok) for j in range(u_max.shape[-1])]
+            u_med = [float(np.median(u)) if u.size else None for u in u_mm]
+            u_p95 = [float(np.percentile(u, 95.0)) if u.size else None for u in u_mm]
+            peaks_hz, per_point = (
+                ([], {p: [] for p in POINTS}) if psd is None else _peaks(f, psd[iq, iv])
+            )
             runs.append(
                 {
                     "quality": str(quality),

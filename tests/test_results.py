@@ -8,6 +8,7 @@ from railjax import results
 from railjax.engine import POINTS, STATUS_NAMES, Metrics, RunPlan, Series, SweepResult
 from railjax.options import ModelOptions
 from railjax.params import UNITS, load_preset
+from railjax.units import kmh_to_ms
 
 NQ, NS, NN = 2, 2, 5
 SPEEDS = np.array([100.0, 200.0])
@@ -59,7 +60,7 @@ def synthetic_sweep(seed=0, with_series=True, diverged_member=(1, 0, 3)):
     if with_series:
         n = plan.n_saves
         dist = np.arange(n) * plan.n_sub * plan.step_m
-        v = SPEEDS / 3.6
+        v = kmh_to_ms(SPEEDS)
         time = np.broadcast_to((dist[None, :] / v[:, None])[None, :, None, :], lead + (n,))
         acc = np.empty(lead + (n, 3))
         for i in range(NS):
@@ -130,7 +131,7 @@ def test_dataset_layout(params):
     assert ds.attrs["parameters"]["c_yc"]["unit"] == UNITS["c_yc"]
     # The distance grid is shared; time along it is distance / speed.
     np.testing.assert_allclose(
-        ds.time_s.values, ds.distance_m.values[None, :] / (SPEEDS[:, None] / 3.6)
+        ds.time_s.values, ds.distance_m.values[None, :] / kmh_to_ms(SPEEDS[:, None])
     )
     # Evaluated stretch: [lead_in, lead_in + length) of the leading wheelset.
     d_eval = ds.distance_m.values[ds.evaluated.values]
@@ -255,6 +256,27 @@ def test_summarise_against_numpy_excluding_diverged():
     r = next(r for r in runs if r["quality"] == "QN2" and r["speed_kmh"] == 100.0)
     assert r["n_failed"] == 1 and r["points"]["centre"]["max"]["p95"] < 1.0
     json.dumps(s)  # plain JSON types only
+
+
+def test_summarise_leaves_out_non_finite_members():
+    # One rule for every band: a non-diverged member without a finite value is left out too.
+    res = synthetic_sweep(with_series=False, diverged_member=None)
+    res.metrics.acc_rms[0, 0, 2, 1] = np.nan
+    res.metrics.acc_max[0, 0, :, 0] = np.nan
+    res.metrics.u_max[0, 0, 1, 3] = np.inf
+    r = results.summarise(res)["runs"][0]
+    x = np.delete(res.metrics.acc_rms[0, 0, :, 1], 2)
+    assert r["points"]["front"]["rms"]["median"] == pytest.approx(np.median(x), rel=1e-12)
+    assert r["points"]["centre"]["max"] == {"median": None, "p5": None, "p95": None}
+    u = np.delete(res.metrics.u_max[0, 0, :, 3], 1) * 1e3
+    assert r["wheelset_max_u_mm"]["median"][3] == pytest.approx(np.median(u), rel=1e-12)
+    assert r["n_failed"] == 0
+
+
+def test_non_finite_attributes_are_written_as_null(tmp_path):
+    ds = xr.Dataset({"a": ("x", np.arange(2.0))}, attrs={"settings": {"rate": np.nan, "n": 2}})
+    raw = xr.load_dataset(results.save_dataset(ds, tmp_path / "nan.nc"), engine="h5netcdf")
+    assert raw.attrs["settings"] == '{"rate": null, "n": 2}'  # strict JSON, no NaN token
 
 
 def test_summarise_all_diverged_gives_none():
