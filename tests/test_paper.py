@@ -7,6 +7,8 @@ shapes so that the compiled sweeps are reused within this process.
 import json
 import math
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -178,6 +180,28 @@ def test_cli_out_is_a_file(tmp_path, capsys):
     f.write_text("x")
     assert main(["paper", "--out", str(f)]) == 2
     assert "is a file" in capsys.readouterr().err
+
+
+def test_importing_the_study_leaves_matplotlib_unloaded():
+    # Figures are drawn by functions that import matplotlib when called.
+    code = "import sys, railjax.paper; print('matplotlib' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+
+
+def test_compare_with_paper_positions():
+    def band(median):
+        return {"median": median, "p5": 0.8 * median, "p95": 1.2 * median}
+
+    acc = {"QN2": {v: {p: {"max": band(0.3), "rms": band(0.1)} for p in POINTS} for v in SPEEDS}}
+    acc["QN2"]["100"]["rear"]["max"] = {"median": None, "p5": None, "p95": None}
+    rows = {(c["speed"], c["point"], c["statistic"]): c for c in paper.compare_with_paper(acc)}
+    # Paper 0.29 in [0.24, 0.36]; 0.44 above it; 0.10 in [0.08, 0.12]; no members: unknown.
+    assert rows[("100", "centre", "max")]["position"] == "inside"
+    assert rows[("200", "rear", "max")]["position"] == "above"
+    assert rows[("100", "front", "rms")]["inside"]
+    assert rows[("100", "rear", "max")]["position"] == "unknown"
+    assert rows[("100", "rear", "max")]["median_over_paper"] is None
 
 
 @pytest.mark.slow

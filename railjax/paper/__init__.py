@@ -1,0 +1,129 @@
+"""The published study as a Monte Carlo: the reference car on QN1/QN2 track at 100 and 200 km/h.
+
+The paper (Dumitriu 2016, Part II) runs the reference car over *one* synthetic alignment scaled to
+QN2 for the 200 km/h class, at 100 and 200 km/h, and reports in its Table 2 the maximum and rms
+floor lateral acceleration at the carbody centre and above each bogie. :func:`run_paper_study`
+reproduces that scenario over many track realisations and reports, for each Table-2 cell, the
+distribution over seeds (median and 5-95 % band) beside the paper's value:
+
+1. one :func:`railjax.engine.sweep` over ``("QN1", "QN2") x (100, 200) km/h x seeds`` with time
+   series kept (for the spectra and the displacement figures), with the **unmodified** preset;
+2. the modal analysis of the linearised car (linear Kalker tangent, see :mod:`railjax.modes`) at
+   both speeds and the linear critical speed, used to label the spectral peaks by the nearest mode;
+3. optionally, a **sensitivity study**: QN2, both speeds, the first few seeds of the same
+   realisations (common random numbers), changing one modelling choice or unknown at a time
+   (equivalent conicity, friction, floor depth, accelerometer gravity term, creep law, a shorter
+   evaluated record, the synthesised wavelength band). Each variant is compared with the
+   reference on the *same seeds*. Nothing is tuned: the reference results stay those of the preset.
+
+Outputs in ``out_dir``: ``report.md`` (tables beside the paper, the paper's qualitative claim
+checked, one discussion line per Table-2 cell whose paper value lies outside the 5-95 % band),
+``report.json`` (the same numbers, strict JSON: NaN written as ``null``), ``results.nc`` (the
+reference sweep, :func:`railjax.results.save_dataset`) and PNG figures in the kind of the paper's
+Figs 4-7 plus the Monte Carlo distributions of the Table-2 cells.
+
+Sizes: the default (24 seeds x 1000 m, 8 seeds per sensitivity variant) takes a few minutes on two
+CPU cores; ``small=True`` or the environment variable ``RAILJAX_SMALL=1`` selects 2 seeds x 60 m
+for tests and the notebook.
+
+Layout: :mod:`~railjax.paper.scenario` (the paper's numbers and the sizes),
+:mod:`~railjax.paper.study` (the computation, a :class:`StudyConfig` and named steps),
+:mod:`~railjax.paper.report` (comparison, claim, Markdown), :mod:`~railjax.paper.figures`
+(matplotlib, imported lazily). This module re-exports the public names.
+
+Usage (a few minutes at test size, so not run as a doctest)::
+
+    report = run_paper_study("report", small=True)
+    report["acceleration"]["QN2"]["200"]["centre"]["rms"]["median"]
+
+Example:
+    >>> from railjax.paper import PAPER_TABLE2, study_size
+    >>> study_size(small=True), PAPER_TABLE2["QN2"]["200"]["front"]
+    ((2, 60.0), {'max': 0.4, 'rms': 0.14})
+"""
+
+from railjax.paper.report import (
+    cell_name,
+    check_claim,
+    compare_with_paper,
+    discussion_line,
+    render_markdown,
+)
+from railjax.paper.scenario import (
+    DEFAULT_LENGTH_M,
+    DEFAULT_N_SEEDS,
+    DX_M,
+    MODE_MAX_HZ,
+    PAPER_CLAIM,
+    PAPER_SOURCE,
+    PAPER_TABLE2,
+    POINT_NAMES,
+    POINTS,
+    PRESET,
+    QUALITIES,
+    SAVE_RATE_HZ,
+    SENSITIVITY_SEEDS,
+    SHORT_RECORD_M,
+    SMALL_LENGTH_M,
+    SMALL_N_SEEDS,
+    SPEEDS_KMH,
+    STATISTICS,
+    VMAX_KMH,
+    is_small,
+    speed_key,
+    study_size,
+)
+from railjax.paper.study import (
+    VARIANTS,
+    StudyConfig,
+    Variant,
+    assemble_report,
+    label_peaks,
+    modal_analysis,
+    reference_sweep,
+    run_paper_study,
+    run_study,
+    sensitivity_study,
+    write_outputs,
+)
+
+__all__ = [
+    "DEFAULT_LENGTH_M",
+    "DEFAULT_N_SEEDS",
+    "DX_M",
+    "MODE_MAX_HZ",
+    "PAPER_CLAIM",
+    "PAPER_SOURCE",
+    "PAPER_TABLE2",
+    "POINTS",
+    "POINT_NAMES",
+    "PRESET",
+    "QUALITIES",
+    "SAVE_RATE_HZ",
+    "SENSITIVITY_SEEDS",
+    "SHORT_RECORD_M",
+    "SMALL_LENGTH_M",
+    "SMALL_N_SEEDS",
+    "SPEEDS_KMH",
+    "STATISTICS",
+    "VARIANTS",
+    "VMAX_KMH",
+    "StudyConfig",
+    "Variant",
+    "assemble_report",
+    "cell_name",
+    "check_claim",
+    "compare_with_paper",
+    "discussion_line",
+    "is_small",
+    "label_peaks",
+    "modal_analysis",
+    "reference_sweep",
+    "render_markdown",
+    "run_paper_study",
+    "run_study",
+    "sensitivity_study",
+    "speed_key",
+    "study_size",
+    "write_outputs",
+]

@@ -1,0 +1,417 @@
+"""The paper study's report: comparison with Table 2, the paper's claim, and the Markdown text.
+
+What goes in: the report dict assembled by :mod:`railjax.paper.study` (plain JSON types, see
+:func:`railjax.jsonio.to_jsonable`). What comes out: :func:`compare_with_paper` and
+:func:`check_claim` (records that go into the report), and :func:`render_markdown`, ``report.md``
+built section by section. Nothing here runs a simulation.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from railjax import jsonio
+from railjax.paper.scenario import (
+    MODE_MAX_HZ,
+    PAPER_CLAIM,
+    PAPER_TABLE2,
+    POINT_NAMES,
+    POINTS,
+    SPEEDS_KMH,
+    STATISTICS,
+    speed_key,
+)
+from railjax.units import SPEED_MAX_KMH
+
+__all__ = ["cell_name", "check_claim", "compare_with_paper", "discussion_line", "render_markdown"]
+
+# --- comparison with the paper --------------------------------------------------------------
+
+
+def _position(paper: float, b: dict) -> str:
+    """Where the paper's value lies against the band ``b``: below, inside, above or unknown."""
+    if b["median"] is None:
+        return "unknown"
+    if paper < b["p5"]:
+        return "below"
+    if paper > b["p95"]:
+        return "above"
+    return "inside"
+
+
+def compare_with_paper(acceleration: dict) -> list[dict]:
+    """One record per Table-2 cell: the paper's value against the Monte Carlo band.
+
+    Args:
+        acceleration: ``{quality: {speed: {point: {stat: band}}}}`` (bands as from
+            :func:`railjax.stats.percentile_band`).
+
+    Returns:
+        Records ``{"quality", "speed", "point", "statistic", "paper", "median", "p5", "p95",
+        "position", "inside", "median_over_paper"}`` in the order of the paper's table.
+
+    Example:
+        >>> b = {"median": 0.3, "p5": 0.2, "p95": 0.4}
+        >>> acc = {"QN2": {v: {p: {"max": b, "rms": b} for p in POINTS} for v in ("100", "200")}}
+        >>> rows = compare_with_paper(acc)
+        >>> len(rows), rows[0]["position"], cell_name(rows[0])
+        (12, 'inside', 'QN2 100 km/h, carbody centre, max')
+    """
+    rows = []
+    for q, by_speed in PAPER_TABLE2.items():
+        for v, by_point in by_speed.items():
+            for p in POINTS:
+                for s in STATISTICS:
+                    paper, b = by_point[p][s], acceleration[q][v][p][s]
+                    position = _position(paper, b)
+                    rows.append(
+                        {
+                            "quality": q,
+                            "speed": v,
+                            "point": p,
+                            "statistic": s,
+                            "paper": paper,
+                            **b,
+                            "position": position,
+                            "inside": position == "inside",
+                            "median_over_paper": None
+                            if b["median"] is None
+                            else b["median"] / paper,
+                        }
+                    )
+    return rows
+
+
+def _claim_for(cells: dict, a: np.ndarray, paper: dict, s: str) -> dict:
+    """The claim for one statistic ``s``: medians ``cells``, members ``a (n_ok, 3)``, the paper."""
+    med = [cells[p][s]["median"] for p in POINTS]
+    holds = None if None in med else bool(med[0] < med[1] and med[0] < med[2])
+    frac = float(np.mean((a[:, 0] < a[:, 1]) & (a[:, 0] < a[:, 2]))) if a.size else None
+    return {
+        "holds_for_medians": holds,
+        "fraction_of_seeds": frac,
+        "holds_in_paper_table": bool(
+            paper["centre"][s] < paper["front"][s] and paper["centre"][s] < paper["rear"][s]
+        ),
+    }
+
+
+def check_claim(acceleration: dict, metrics, iq: int) -> dict:
+    """The paper's claim (centre lower than above both bogies) in medians and per seed.
+
+    Args:
+        acceleration: the QN2 bands, ``acceleration["QN2"][speed][point][stat]``.
+        metrics: the sweep's metrics, arrays shaped ``(quality, speed, seed, ...)``.
+        iq: index of QN2 on the quality axis of ``metrics``.
+
+    Returns:
+        ``{"claim", "by_speed": {speed: {stat: {"holds_for_medians", "fraction_of_seeds",
+        "holds_in_paper_table"}}}}`` over the non-diverged seeds.
+    """
+    out = {"claim": PAPER_CLAIM, "by_speed": {}}
+    for iv, v in enumerate(SPEEDS_KMH):
+        key = speed_key(v)
+        ok = ~np.asarray(metrics.diverged[iq, iv], bool)
+        out["by_speed"][key] = {
+            s: _claim_for(
+                acceleration["QN2"][key],
+                np.asarray(getattr(metrics, field))[iq, iv, ok],  # (n_ok, 3)
+                PAPER_TABLE2["QN2"][key],
+                s,
+            )
+            for s, field in (("max", "acc_max"), ("rms", "acc_rms"))
+        }
+    return out
+
+
+def _variant_effect(var: dict, base: dict, v: str, p: str, s: str, paper: float) -> dict | None:
+    """The effect of one sensitivity variant on one cell against the same-seed ``base`` band."""
+    b = var["results"][v]["cells"][p][s]
+    if b["median"] is None or base["median"] is None:
+        return None
+    err_base = abs(math.log(base["median"] / paper))
+    err_var = abs(math.log(b["median"] / paper))
+    return {
+        "name": var["name"],
+        "label": var["label"],
+        "median": b["median"],
+        "p5": b["p5"],
+        "p95": b["p95"],
+        "change_pct": 100.0 * (b["median"] / base["median"] - 1.0),
+        "toward_paper": err_var < err_base,
+        "closes_gap_pct": 100.0 * (1.0 - err_var / err_base) if err_base > 0 else 0.0,
+        "paper_inside": bool(b["p5"] <= paper <= b["p95"]),
+        "mechanism": var["mechanism"],
+    }
+
+
+def _variant_effects(sens: dict, cell: dict) -> list[dict]:
+    """Effect of each variant on one cell, sorted by how close it brings the median to the paper."""
+    v, p, s, paper = cell["speed"], cell["point"], cell["statistic"], cell["paper"]
+    base = sens["baseline"][v]["cells"][p][s]
+    effects = [_variant_effect(var, base, v, p, s, paper) for var in sens["variants"]]
+    effects = [e for e in effects if e is not None]
+    effects.sort(key=lambda e: -e["closes_gap_pct"])
+    return effects
+
+
+# --- Markdown helpers -----------------------------------------------------------------------
+
+
+def _f(x, nd: int = 3) -> str:
+    return "-" if x is None else f"{x:.{nd}f}"
+
+
+def _bandstr(b: dict) -> str:
+    if b["median"] is None:
+        return "(all failed)"
+    return f"{b['median']:.3f} [{b['p5']:.3f}, {b['p95']:.3f}]"
+
+
+def _stat_name(s: str) -> str:
+    return "maximum" if s == "max" else "rms"
+
+
+def _point_header() -> list[str]:
+    return [
+        "| speed | quantity | " + " | ".join(POINT_NAMES[p] for p in POINTS) + " |",
+        "|---|---|" + "---|" * len(POINTS),
+    ]
+
+
+def cell_name(c: dict) -> str:
+    """``"QN2 100 km/h, carbody centre, max"``: the name of a Table-2 cell record."""
+    return f"{c['quality']} {c['speed']} km/h, {POINT_NAMES[c['point']]}, {c['statistic']}"
+
+
+# --- report.md, section by section ----------------------------------------------------------
+
+
+def _md_intro(report: dict) -> list[str]:
+    st = report["settings"]
+    pv = st["preset_values"]
+    gravity = "included" if st["include_gravity"] else "not included"
+    return [
+        "# The published study (Dumitriu 2016, Part II) as a Monte Carlo\n",
+        f"Reference car (preset `{st['preset']}`, unmodified), tangent track with the ORE B176 "
+        f"alignment scaled to UIC 518 levels for the {st['vmax_kmh']:g} km/h class "
+        f"(QN1 sigma = {st['sigmas_mm']['QN1']:.2f} mm, QN2 sigma = {st['sigmas_mm']['QN2']:.2f} "
+        f"mm in the D1 band 3-25 m; synthesised wavelengths {st['lambda_band_m'][0]:g}-"
+        f"{st['lambda_band_m'][1]:g} m), {st['n_seeds']} track realisations x "
+        f"{st['length_m']:g} m evaluated after a {st['lead_in_m']:g} m lead-in, at "
+        f"{', '.join(f'{v:g}' for v in st['speeds_kmh'])} km/h. Creep law "
+        f"{st['options']['creep_law']}, floor depth h_floor = {pv['h_floor']:g} m "
+        f"below the carbody centre of mass, kinematic floor acceleration "
+        f"(gravity term g*roll_c {gravity}). "
+        f"Conicity {pv['conicity']:g}, mu {pv['mu']:g}. "
+        f"Statistics over the non-diverged seeds: median [5 %, 95 %] (numpy linear percentiles).\n",
+        "The paper's values come from one track realisation of unstated length, so each of them "
+        "is one draw from a distribution like the bands below. The reference results are those "
+        "of the unmodified preset; no parameter was changed to fit the paper. The sensitivity "
+        "runs change one thing at a time and are reported as such.\n",
+    ]
+
+
+def _md_table2(report: dict) -> list[str]:
+    acc = report["acceleration"]
+    out = [
+        "## Floor lateral acceleration on QN2 track beside the paper's Table 2 [m/s²]\n",
+        "Each cell: paper | Monte Carlo median [p5, p95]; `*` marks a paper value outside "
+        "the band.\n",
+        *_point_header(),
+    ]
+    comp = {(c["speed"], c["point"], c["statistic"]): c for c in report["comparison"]}
+    for v in PAPER_TABLE2["QN2"]:
+        for s in STATISTICS:
+            cells = []
+            for p in POINTS:
+                c = comp[(v, p, s)]
+                mark = "" if c["inside"] else " *"
+                cells.append(f"{c['paper']:.2f}{mark} \\| {_bandstr(acc['QN2'][v][p][s])}")
+            out.append(f"| {v} km/h | {_stat_name(s)} | " + " | ".join(cells) + " |")
+    n_out = sum(not c["inside"] for c in report["comparison"])
+    out.append(
+        f"\n{n_out} of {len(report['comparison'])} paper values lie outside the 5-95 % band.\n"
+    )
+    return out
+
+
+def _md_qn1(report: dict) -> list[str]:
+    acc = report["acceleration"]
+    out = ["## QN1 track [m/s²] (no Table-2 values to compare)\n", *_point_header()]
+    for v in acc["QN1"]:
+        for s in STATISTICS:
+            row = [_bandstr(acc["QN1"][v][p][s]) for p in POINTS]
+            out.append(f"| {v} km/h | {_stat_name(s)} | " + " | ".join(row) + " |")
+    return out + [""]
+
+
+def _md_wheelsets(report: dict) -> list[str]:
+    n = report["n_seeds"]
+    out = [
+        "## Wheelset displacement and run status\n",
+        f"Max |u| per wheelset [mm], median (p95); flange contact at |u| = sigma/2 = "
+        f"{report['half_clearance_mm']:g} mm.\n",
+        "| quality | speed | wheelset 1 | 2 | 3 | 4 | flange contact | failed |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for q, by_v in report["acceleration"].items():
+        for v in by_v:
+            u = report["wheelset_max_u_mm"][q][v]
+            cols = [f"{_f(a, 2)} ({_f(b, 2)})" for a, b in zip(u["median"], u["p95"], strict=True)]
+            out.append(
+                f"| {q} | {v} km/h | " + " | ".join(cols) + f" | {report['n_flange_contact'][q][v]}"
+                f"/{n} | {report['n_failed'][q][v]}/{n} |"
+            )
+    return out + [""]
+
+
+def _md_claim(report: dict) -> list[str]:
+    out = [
+        "## The paper's claim: lower vibration at the carbody centre than above the bogies\n",
+        f"The paper states that, in this scenario, {PAPER_CLAIM}. Checked on the medians and "
+        "seed by seed (centre below both bogie points):\n",
+    ]
+    verdicts = {True: "holds", False: "does not hold", None: "cannot be checked"}
+    for v, rec in report["claim_centre_lower"]["by_speed"].items():
+        for s in STATISTICS:
+            r = rec[s]
+            frac = r["fraction_of_seeds"]
+            frac = "-" if frac is None else f"{100 * frac:.0f} %"
+            out.append(
+                f"- QN2, {v} km/h, {s}: {verdicts[r['holds_for_medians']]} for the medians; "
+                f"centre below both bogie points in {frac} of the seeds; in the paper's own "
+                f"table: {'yes' if r['holds_in_paper_table'] else 'no'}."
+            )
+    return out + [""]
+
+
+def _md_modes(report: dict) -> list[str]:
+    out = ["## Modes of the linearised car and spectral peaks\n"]
+    cs, cm = report["critical_speed_kmh"], report["critical_mode"]
+    if cs is None:
+        out.append(f"No linear critical speed found up to {SPEED_MAX_KMH:g} km/h.\n")
+    else:
+        out.append(
+            f"Linear critical speed {cs:.0f} km/h ({cm['mode']}, {cm['frequency_hz']:.2f} Hz; "
+            f"linear Kalker tangent at the centred point).\n"
+        )
+    out += ["| speed | f [Hz] | damping ratio | mode |", "|---|---|---|---|"]
+    for v, recs in report["modes"].items():
+        for r in recs:
+            if r["frequency_hz"] <= MODE_MAX_HZ:
+                out.append(
+                    f"| {v} km/h | {r['frequency_hz']:.3f} | {r['damping_ratio']:.3f} | "
+                    f"{r['dominant']} |"
+                )
+    out.append(
+        "\nPeaks of the seed-averaged floor-acceleration PSD (sum of the three points), labelled "
+        "by the nearest mode in frequency (a peak can also be a track-input or wheelbase-filter "
+        "feature):\n"
+    )
+    for q, by_v in report["spectral_peaks_hz"].items():
+        for v, pks in by_v.items():
+            txt = "; ".join(
+                f"{p['frequency_hz']:.2f} Hz ({p['mode']} {_f(p['mode_frequency_hz'], 2)} Hz)"
+                for p in pks
+            )
+            out.append(f"- {q}, {v} km/h: {txt or 'none found'}")
+    return out + [""]
+
+
+def _md_sensitivity(sens: dict) -> list[str]:
+    out = [
+        "## Sensitivity runs (QN2)\n",
+        f"{sens['n_seeds']} seeds per variant (the first seeds of the reference sweep, same "
+        f"track realisations), one change each; `ref` is the reference on the same seeds. "
+        f"Medians [m/s²]; the record-length variant evaluates {sens['short_record_m']:g} m.\n",
+    ]
+    cells = [(v, p, s) for v in ("100", "200") for s in STATISTICS for p in POINTS]
+    head = " | ".join(f"{v} {s} {p}" for v, p, s in cells)
+    out.append(f"| variant | {head} | flange (100/200) |")
+    out.append("|---|" + "---|" * (len(cells) + 1))
+    paper = [f"{PAPER_TABLE2['QN2'][v][p][s]:.2f}" for v, p, s in cells]
+    out.append("| paper | " + " | ".join(paper) + " | - |")
+    rows = [("ref", sens["baseline"])] + [(x["label"], x["results"]) for x in sens["variants"]]
+    for name, res in rows:
+        vals = [_f(res[v]["cells"][p][s]["median"]) for v, p, s in cells]
+        fl = f"{res['100']['n_flange_contact']}/{res['200']['n_flange_contact']}"
+        out.append(f"| {name} | " + " | ".join(vals) + f" | {fl} |")
+    out.append("\nWhat each variant changes and why it matters:\n")
+    for x in sens["variants"]:
+        out.append(f"- **{x['label']}** (`{jsonio.dumps(x['change'])}`): {x['mechanism']}.")
+    return out + [""]
+
+
+def _md_discussion(report: dict) -> list[str]:
+    sens = report.get("sensitivity")
+    out = ["## Discussion of the paper values outside the 5-95 % band\n"]
+    outside = [c for c in report["comparison"] if not c["inside"]]
+    if not outside:
+        out.append("Every paper value of Table 2 lies inside the Monte Carlo 5-95 % band.\n")
+    out += [discussion_line(c, sens) for c in outside]
+    out.append("")
+    out.append(
+        "General remarks. The bands are those of single realisations of "
+        f"{report['settings']['length_m']:g} m; a value just outside them is what one realisation "
+        "of another length or band would give, so the comparison is about systematic offsets "
+        "(several cells off in the same direction), which point to a modelling choice or an "
+        "unknown of the paper (conicity, floor height, accelerometer gravity term, synthesised "
+        "wavelength band and record length), not to a single cell.\n"
+    )
+    return out
+
+
+def render_markdown(report: dict) -> str:
+    """The report as Markdown (the tables beside the paper and the discussion)."""
+    lines = [
+        *_md_intro(report),
+        *_md_table2(report),
+        *_md_qn1(report),
+        *_md_wheelsets(report),
+        *_md_claim(report),
+        *_md_modes(report),
+    ]
+    if report.get("sensitivity"):
+        lines += _md_sensitivity(report["sensitivity"])
+    lines += _md_discussion(report)
+    return "\n".join(lines) + "\n"
+
+
+def discussion_line(c: dict, sens: dict | None) -> str:
+    """One Markdown bullet on a Table-2 cell ``c`` whose paper value lies outside the band.
+
+    With sensitivity results ``sens``, it names the variants that move the median toward the
+    paper (largest first, with the mechanism of the largest) and those that move it away.
+    """
+    head = (
+        f"- **{cell_name(c)}**: paper {c['paper']:.2f} m/s² is {c['position']} the band "
+        f"[{_f(c['p5'])}, {_f(c['p95'])}] (median {_f(c['median'])}, median/paper "
+        f"{_f(c['median_over_paper'], 2)})."
+    )
+    if not sens:
+        return head + " No sensitivity runs were made (run with sensitivity to attribute it)."
+    effects = _variant_effects(sens, c)
+    toward = [e for e in effects if e["toward_paper"]]
+    if not toward:
+        return head + (
+            " None of the variants moves the median toward the paper; the gap is not explained "
+            "by the choices tested (it may be the paper's single realisation or a model difference "
+            "not swept here)."
+        )
+    best = toward[0]
+    parts = [
+        f"{e['label']} {e['change_pct']:+.0f} % (median {e['median']:.3f}"
+        + (", paper inside its band)" if e["paper_inside"] else ")")
+        for e in toward[:3]
+    ]
+    away = [e for e in effects if not e["toward_paper"] and abs(e["change_pct"]) >= 5.0][:2]
+    txt = head + " Toward the paper (vs the same-seed reference): " + "; ".join(parts) + "."
+    txt += f" Largest effect: {best['label']}, closing {best['closes_gap_pct']:.0f} % of the "
+    txt += f"(log) gap: {best['mechanism']}."
+    if away:
+        txt += " Away from it: " + "; ".join(f"{e['label']} {e['change_pct']:+.0f} %" for e in away)
+        txt += "."
+    return txt
