@@ -83,8 +83,8 @@ def test_out_and_plot(tmp_path, capsys):
 @pytest.mark.parametrize(
     "extra",
     [
-        ["--speed-kmh", "500"],  # engine ConfigError
-        ["--speed-kmh", "5"],
+        ["--speed-kmh", "700"],  # ConfigError: above 600 km/h
+        ["--speed-kmh", "2"],
         ["--length-m", "0"],
         ["--length-m", "-10"],
         ["--seeds", "0"],

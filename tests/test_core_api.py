@@ -23,6 +23,7 @@ from railjax.options import ModelOptions
 from railjax.plan import make_plan
 from railjax.reference import simulate_adaptive
 from railjax.track import Track, sample_alignment
+from railjax.units import kmh_to_ms
 
 _TRACE_EVENT = "/jax/core/compile/jaxpr_trace_duration"
 
@@ -152,7 +153,7 @@ def test_adaptive_wheel_forces_add_up_to_the_guiding_force_in_flange_contact(par
     x = np.arange(401) * 0.25
     bump = 0.014 * np.exp(-(((x - 40.0) / 6.0) ** 2))
     track = Track(jnp.asarray(bump), jnp.asarray(np.gradient(bump, 0.25)), jnp.asarray(0.25))
-    times = np.linspace(0.0, 55.0 / (120.0 / 3.6), 300)
+    times = np.linspace(0.0, 55.0 / kmh_to_ms(120.0), 300)
     s = simulate_adaptive(params, track, 120.0, times, rtol=1e-7, atol=1e-10)
     contact = np.abs(s.u) > 0.5 * float(params.track.clearance)
     assert contact.any()

@@ -3,11 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from typing import Any, NoReturn
-
-import numpy as np
 
 
 class CliError(Exception):
@@ -27,17 +24,11 @@ class ArgumentParser(argparse.ArgumentParser):
         sys.exit(emit_error(f"{self.prog}: {message}"))
 
 
-def _default(obj: Any):
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
-
-
 def print_json(obj: Any) -> None:
-    """Print exactly one JSON object on stdout."""
-    sys.stdout.write(json.dumps(obj, default=_default) + "\n")
+    """Print exactly one strict JSON object on stdout (NaN/inf as null; :mod:`railjax.jsonio`)."""
+    from railjax.jsonio import dumps
+
+    sys.stdout.write(dumps(obj) + "\n")
     sys.stdout.flush()
 
 

@@ -178,9 +178,8 @@ def reference_sweep(cfg: StudyConfig) -> engine.SweepResult:
         qualities=QUALITIES,
         vmax_kmh=VMAX_KMH,
         n_seeds=cfg.n_seeds,
-        length_m=cfg.length_m,
-        dx_m=DX_M,
-        save_rate_hz=SAVE_RATE_HZ,
+        config=engine.RunConfig(length_m=cfg.length_m, save_rate_hz=SAVE_RATE_HZ),
+        track=engine.TrackSpec(dx_m=DX_M),
         progress=cfg.progress,
     )
 
@@ -425,12 +424,10 @@ def _run_variant(var: Variant, params, seeds, length_m, short_m, progress) -> en
         vmax_kmh=VMAX_KMH,
         n_seeds=len(seeds),
         seed0=int(seeds[0]),
-        length_m=length,
-        dx_m=DX_M,
-        lambda_min_m=band[0],
-        lambda_max_m=band[1],
-        options=options,
-        include_gravity=var.include_gravity,
+        config=engine.RunConfig(
+            length_m=length, options=options, include_gravity=var.include_gravity
+        ),
+        track=engine.TrackSpec(dx_m=DX_M, lambda_min_m=band[0], lambda_max_m=band[1]),
         progress=progress,
     )
     return jax.tree_util.tree_map(lambda a: a[0], res.metrics)
