@@ -1,3 +1,4 @@
+import functools
 import math
 
 import jax
@@ -6,6 +7,7 @@ import pytest
 
 import railjax
 from railjax.params import (
+    GRAVITY,
     ParameterError,
     from_dict,
     load_preset,
@@ -29,20 +31,36 @@ def test_preset_has_unit_and_source_for_every_parameter():
 
 def test_preset_per_element_values_reproduce_table1_totals():
     p = to_dict(load_preset())
-    # Table 1 totals: 2k = per pair, 4k = four axle boxes of a bogie.
-    assert 2 * p["k_yc"] == pytest.approx(340e3)
-    assert 2 * p["k_zc"] == pytest.approx(1.2e6)
-    assert 4 * p["k_xb"] == pytest.approx(140e6)
-    assert 4 * p["c_yb"] == pytest.approx(35.77e3)
-    assert 4 * p["c_zb"] == pytest.approx(52.21e3)
-    assert 2 * p["c_zc"] == pytest.approx(34.44e3)
-    assert p["c_yc"] == pytest.approx(15.205e3)
+    # Table 1 totals: 2k = per pair, 4k = four axle boxes of a bogie. Measured 0: the per-element
+    # values are the totals divided by 2 or 4, exact in binary; a few ulp allowed.
+    approx = functools.partial(pytest.approx, rel=1e-15)
+    assert 2 * p["k_yc"] == approx(340e3)
+    assert 2 * p["k_zc"] == approx(1.2e6)
+    assert 4 * p["k_xb"] == approx(140e6)
+    assert 4 * p["c_yb"] == approx(35.77e3)
+    assert 4 * p["c_zb"] == approx(52.21e3)
+    assert 2 * p["c_zc"] == approx(34.44e3)
+    assert p["c_yc"] == approx(15.205e3)
 
 
 def test_static_wheel_load():
-    q0 = float(static_wheel_load(load_preset()))
-    assert q0 == pytest.approx(9.81 * (34000 + 2 * 3200 + 4 * 1650) / 8)
-    assert 57.0e3 < q0 < 58.0e3  # spec: about 57.6 kN
+    p = load_preset()
+    q0 = float(static_wheel_load(p))
+    # Spec model.md §6: about 57.6 kN, printed to 3 digits (measured 33.8 N off).
+    assert q0 == pytest.approx(57.6e3, abs=50.0)
+    # Load path: each wheelset's weight rests on its own two wheels, each bogie's on four, the
+    # carbody's on all eight, so dQ0/dm = g/2, g/4, g/8; Q0 has no other term (Euler: a
+    # function homogeneous of degree 1 in the masses equals sum m dQ0/dm). Measured 0.
+    grad = jax.grad(static_wheel_load)(p).bodies
+    approx = functools.partial(pytest.approx, rel=1e-15)
+    assert float(grad.m_w) == approx(GRAVITY / 2)
+    assert float(grad.m_b) == approx(GRAVITY / 4)
+    assert float(grad.m_c) == approx(GRAVITY / 8)
+    b = p.bodies
+    euler = float(b.m_w * grad.m_w + b.m_b * grad.m_b + b.m_c * grad.m_c)
+    assert q0 == approx(euler)
+    # Table 1 masses: 34 000, 3 200 and 1 650 kg.
+    assert (float(b.m_c), float(b.m_b), float(b.m_w)) == (34000.0, 3200.0, 1650.0)
 
 
 def test_params_are_a_float64_pytree():

@@ -15,19 +15,22 @@ def test_welch_peak_and_parseval():
     x = _sine_plus_noise(fs=fs, f0=f0, amp=amp, noise=noise)
     f, g = spectra.welch_psd(x, fs)
     df = f[1] - f[0]
-    assert df == pytest.approx(1.0 / spectra.DEFAULT_SEGMENT_S)
-    assert f[-1] == pytest.approx(fs / 2)
+    # Measured 0 (800-sample segments at 100 Hz): a few ulp allowed.
+    assert df == pytest.approx(1.0 / spectra.DEFAULT_SEGMENT_S, rel=1e-15)
+    assert f[-1] == pytest.approx(fs / 2, rel=1e-15)
     pk = spectra.find_peaks(f, g, k=1)
     # The sinusoid's peak lies in the bin nearest f0 (resolution df = 0.125 Hz).
     assert abs(pk.frequency[0] - f0) <= df / 2 + 1e-12
-    # One-sided density: the integral over 0..fs/2 is the variance, amp^2/2 + noise^2.
-    # 3 %: Welch's estimate of the noise power over 300 s scatters by ~1 %, plus the
-    # Hann window's leakage of the line into neighbouring bins (kept within the sum).
+    # One-sided density: the integral over 0..fs/2 is the variance, amp^2/2 + noise^2. The
+    # bound is statistical: over 300 noise seeds the estimate scatters with a standard deviation
+    # of 0.37 % (largest 1.06 %), so 1.5 % is 4 sigma; this seed is 0.59 % (0.63 % trapezoid) off.
     var = amp**2 / 2 + noise**2
-    assert np.sum(g) * df == pytest.approx(var, rel=0.03)
-    assert spectra.band_variance(f, g) == pytest.approx(var, rel=0.03)
+    assert np.sum(g) * df == pytest.approx(var, rel=0.015)
+    assert spectra.band_variance(f, g) == pytest.approx(var, rel=0.015)
+    # Against the record's own variance only the Welch weighting of the segments scatters:
+    # 0.096 % standard deviation over 300 seeds (largest 0.33 %), 0.13 % here; 0.4 % is 4 sigma.
     # A two-sided or power-spectrum scaling would be off by a factor 2 or ~fs*segment.
-    assert np.sum(g) * df == pytest.approx(np.var(x), rel=0.03)
+    assert np.sum(g) * df == pytest.approx(np.var(x), rel=0.004)
 
 
 def test_welch_batch_axes_equal_loop():
@@ -39,7 +42,7 @@ def test_welch_batch_axes_equal_loop():
     for b in range(2):
         for p in range(3):
             _, gi = spectra.welch_psd(x[b, :, p], fs, segment_s=2.0)
-            np.testing.assert_allclose(g[b, p], gi, rtol=1e-12)
+            np.testing.assert_allclose(g[b, p], gi, rtol=1e-15)  # measured 0: a few ulp
 
 
 def test_find_peaks_band_order_and_padding():
@@ -54,7 +57,9 @@ def test_find_peaks_band_order_and_padding():
     f, g = spectra.welch_psd(x, fs)
     pk = spectra.find_peaks(f, g, k=4)
     assert pk.frequency.shape == (4,)
-    np.testing.assert_allclose(pk.frequency[:2], [1.0, 7.0], atol=0.07)  # highest first
+    # Highest first. Both lines lie on bin centres (multiples of df = 0.125 Hz), so the peaks
+    # are those bins exactly: measured 0.
+    np.testing.assert_allclose(pk.frequency[:2], [1.0, 7.0], atol=1e-12)
     assert pk.level[0] > pk.level[1]
     assert np.all(pk.prominence_db[:2] >= 3.0)
     # A white-ish floor has no 3 dB peaks worth reporting beyond the lines: padding is NaN.
@@ -67,7 +72,8 @@ def test_find_peaks_band_order_and_padding():
 def test_average_psd_excludes_masked_members():
     g = np.array([[1.0, 2.0], [3.0, 4.0], [100.0, 100.0]])  # (seed, f)
     mask = np.array([True, True, False])
-    np.testing.assert_allclose(spectra.average_psd(g, axis=0, where=mask), [2.0, 3.0])
+    # Means of small integers, exact: measured 0.
+    np.testing.assert_allclose(spectra.average_psd(g, axis=0, where=mask), [2.0, 3.0], rtol=1e-15)
     assert np.isnan(spectra.average_psd(g, axis=0, where=np.zeros(3, bool))).all()
 
 
@@ -75,7 +81,7 @@ def test_common_grid_and_interpolation_nan_above_nyquist():
     f_lo = np.linspace(0.0, 25.0, 201)  # df 0.125
     f_hi = np.linspace(0.0, 50.0, 401)
     grid = spectra.common_grid([f_lo, f_hi])
-    assert grid[-1] == pytest.approx(50.0)
+    assert grid[-1] == pytest.approx(50.0, rel=1e-15)  # 400 * 0.125, exact: measured 0
     g = spectra.interpolate_psd(f_lo, np.ones_like(f_lo), grid)
     assert np.all(g[grid <= 25.0] == 1.0)
     assert np.isnan(g[grid > 25.0 + 1e-9]).all()
