@@ -297,7 +297,8 @@ def wheelset_forces(
         :class:`WheelsetForces`.
 
     Example:
-        >>> import jax.numpy as jnp, railjax
+        >>> import railjax; _ = railjax.configure()
+        >>> import jax.numpy as jnp
         >>> from railjax.creep import contact_patch, creep_law
         >>> p, o = railjax.load_preset("dumitriu2016"), railjax.ModelOptions()
         >>> z = jnp.zeros(4)

@@ -85,6 +85,14 @@ def split_state(state: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray, jnp.ndarr
     """Split a state ``(..., 38)`` into ``q``, ``dq`` ``(..., 17)`` and ``spin_w (..., 4)``.
 
     Units: ``q`` [m, rad], ``dq`` [m/s, rad/s], ``spin_w`` [rad/s].
+
+    Example:
+        >>> import jax.numpy as jnp
+        >>> q, dq, spin_w = split_state(jnp.zeros((5, N_STATE)))  # a batch of 5 states
+        >>> q.shape, dq.shape, spin_w.shape
+        ((5, 17), (5, 17), (5, 4))
+        >>> Q_NAMES[I_YAW_W[0]], STATE_NAMES[N_Q + I_Y_C]
+        ('yaw_w1', 'dy_c')
     """
     return state[..., :N_Q], state[..., N_Q : 2 * N_Q], state[..., 2 * N_Q :]
 

@@ -327,7 +327,7 @@ def contact_patch(params) -> ContactPatch:
         :class:`ContactPatch`, differentiable in every contact parameter and in the masses (Q0).
 
     Example:
-        >>> import railjax
+        >>> import railjax; _ = railjax.configure()
         >>> from railjax.creep import contact_patch
         >>> p = contact_patch(railjax.load_preset("dumitriu2016"))
         >>> bool(p.a0 < p.b0)  # worn hollow on a crowned rail: patch wider than long

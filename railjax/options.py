@@ -26,6 +26,15 @@ class ModelOptions:
             as printed in the paper's eq. (14)).
         normal_load_passes: fixed-point passes of the coupled creep-force/normal-load solve.
         lateral_creep_over_cos: divide the lateral creepage by cos(gamma) (spec `contact.md` §2).
+
+    Example:
+        >>> opts = ModelOptions(creep_law="kalker", flange="smooth")
+        >>> opts == ModelOptions(creep_law="kalker", flange="smooth")  # hashable, a jit key
+        True
+        >>> ModelOptions(creep_law="fastsim")
+        Traceback (most recent call last):
+            ...
+        ValueError: creep_law must be 'polach' or 'kalker', got 'fastsim'
     """
 
     creep_law: CreepLawName = "polach"

@@ -10,7 +10,7 @@ All values are SI and *per element* (spec `model.md` §4, §6): Table 1 of the p
 totals, which the preset file divides out, with a source beside every value.
 
 Example:
-    >>> import railjax
+    >>> import railjax; _ = railjax.configure()
     >>> p = railjax.load_preset("dumitriu2016")
     >>> p2 = railjax.with_values(p, c_yc=20e3)          # by parameter name
     >>> float(p2.dampers.c_yc)

@@ -126,6 +126,15 @@ def suspension_matrices(params: VehicleParams) -> SuspensionMatrices:
 
     Returns:
         The :class:`SuspensionMatrices` of the parameter set.
+
+    Example:
+        >>> import railjax; _ = railjax.configure()
+        >>> import jax.numpy as jnp
+        >>> m = suspension_matrices(railjax.load_preset("dumitriu2016"))
+        >>> m.stiffness.shape
+        (17, 17)
+        >>> bool(jnp.allclose(m.damping, m.damping.T))  # sum of c B^T B: symmetric
+        True
     """
     elements = suspension_elements(params)
     rows = jnp.stack([b for _, b, _, _ in elements])
