@@ -65,6 +65,7 @@ def main(argv=None):
     ap.add_argument("--speed-kmh", type=float, default=200.0)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--modes", nargs="+", default=["reverse", "jacfwd"], choices=MODES[1:])
+    ap.add_argument("--creep-law", choices=["polach", "kalker"], default="polach")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
     railjax.configure()  # float64; one device, so the memory figures are per program
@@ -73,7 +74,8 @@ def main(argv=None):
     device = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores"
     rows = []
     for length in a.lengths_m:
-        plan = make_plan(RunConfig(length_m=length), params, a.speed_kmh)
+        options = railjax.ModelOptions(creep_law=a.creep_law)
+        plan = make_plan(RunConfig(length_m=length, options=options), params, a.speed_kmh)
         f = objective_for(params, plan, a.params, a.seeds, a.speed_kmh, 1.1e-3)
         row = {"length_m": length, "n_steps": plan.n_steps, "n_seeds": a.seeds}
         fns = {"forward": f, "reverse": jax.grad(f), "jacfwd": jax.jacfwd(f)}
@@ -85,7 +87,13 @@ def main(argv=None):
             row[mode]["x_forward_time"] = row[mode]["wall_s"] / row["forward"]["wall_s"]
             row[mode]["bytes_per_traj_step"] = row[mode]["temp_bytes"] / (a.seeds * plan.n_steps)
         rows.append(row)
-    out = {"device": device, "jax_version": jax.__version__, "params": a.params, "rows": rows}
+    out = {
+        "device": device,
+        "jax_version": jax.__version__,
+        "params": a.params,
+        "creep_law": a.creep_law,
+        "rows": rows,
+    }
     if a.json:
         print(json.dumps(out))
         return

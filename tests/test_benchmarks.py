@@ -38,7 +38,7 @@ def test_step_convergence_script_runs(capsys):
 def test_gradient_memory_script_runs(capsys):
     _load("gradient_memory").main(
         ["--seeds", "1", "--lengths-m", "5", "--params", "c_yc", "--modes", "reverse",
-         "--repeats", "1", "--json"]
+         "--repeats", "1", "--creep-law", "kalker", "--json"]
     )  # fmt: skip
     out = json.loads(capsys.readouterr().out)
     assert out["rows"][0]["reverse"]["temp_bytes"] > 0

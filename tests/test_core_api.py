@@ -144,6 +144,20 @@ def test_simulate_adaptive_never_retraces(params):
     assert "_adaptive_states" not in later and "_outputs" not in later
 
 
+def test_modes_never_retrace_for_new_speed_or_parameters(params):
+    from railjax.modes import modes
+
+    # Options no other test uses, so that the first call must compile (the probe works).
+    options = ModelOptions(creep_law="kalker", normal_load_passes=1)
+    with traces() as first:
+        modes(params, 100.0, options)
+    assert first.count("_spectra_jit") == 1
+    with traces() as later:
+        modes(params, 177.0, options)
+        modes(railjax.with_values(params, conicity=0.25, c_xc=40e3), 230.0, options)
+    assert "_spectra_jit" not in later
+
+
 # --- one owner per quantity ----------------------------------------------------------------------
 
 

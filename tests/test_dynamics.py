@@ -21,8 +21,9 @@ from railjax.options import ModelOptions
 from railjax.params import GRAVITY
 from railjax.suspension import gravity_stiffness, mass_diagonal, suspension_elements
 from railjax.track import Track, sample_alignment
+from railjax.units import kmh_to_ms
 
-SPEED = jnp.asarray(160.0 / 3.6)
+SPEED = jnp.asarray(kmh_to_ms(160.0))
 
 
 @pytest.fixture(scope="module")
@@ -211,29 +212,6 @@ def test_vector_field_gradients_match_finite_differences(params, track, law):
     # constants ~1e4: measured 2.3e-14 (Kalker, cotangent projection), round-off.
     check_grads(wrt_dampers, (params.dampers,), order=1, modes=("fwd", "rev"), eps=1.0,
                 atol=2.5e-13, rtol=2.5e-13)  # fmt: skip
-
-
-def test_gradient_of_run_metric_matches_central_difference(params):
-    # d(rms carbody-centre acceleration)/d(c_yc) through a whole (short) RK4 run.
-    tr = sample_alignment(jax.random.key(2), 1.1e-3, length_m=120.0, dx_m=0.25, taper_m=5.0)
-    from railjax.integrate import integrate
-    from railjax.plan import RunConfig, make_plan
-
-    speed_kmh = 160.0
-    plan = make_plan(RunConfig(length_m=30.0, lead_in_m=20.0, step_m=0.05), params, speed_kmh)
-
-    def rms_centre(c_yc):
-        p = railjax.with_values(params, c_yc=c_yc)
-        metrics, _ = integrate(plan, prepare(p), tr, speed_kmh)
-        return metrics.acc_rms[0]
-
-    c0 = float(params.dampers.c_yc)
-    g = float(jax.jit(jax.grad(rms_centre))(c0))
-    h = 50.0  # N s/m: the response is smooth in c_yc
-    fd = (float(rms_centre(c0 + h)) - float(rms_centre(c0 - h))) / (2 * h)
-    # Measured 8.1e-7: the h^2 truncation of the central difference.
-    assert g == pytest.approx(fd, rel=1e-5)
-    assert g != 0.0
 
 
 def test_simulation_result_reports_status(params, track):

@@ -61,3 +61,16 @@ def vehicle_params(args: argparse.Namespace):
         return load_preset(args.preset, **parse_assignments(args.set))
     except ParameterError as exc:
         raise CliError(str(exc)) from None
+
+
+def save_figure(fig, path) -> None:
+    """Write a matplotlib figure (bad location: CliError) and close it; log the path."""
+    import matplotlib.pyplot as plt
+
+    try:
+        fig.savefig(path, dpi=120)
+    except OSError as exc:
+        raise CliError(f"cannot write {path}: {exc.strerror or exc}") from None
+    finally:
+        plt.close(fig)
+    log(f"wrote {path}")

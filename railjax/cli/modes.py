@@ -5,7 +5,14 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from railjax.cli._common import CliError, add_vehicle_arguments, log, print_json, vehicle_params
+from railjax.cli._common import (
+    CliError,
+    add_vehicle_arguments,
+    log,
+    print_json,
+    save_figure,
+    vehicle_params,
+)
 from railjax.errors import ConfigError
 from railjax.units import SPEED_MAX_KMH, SPEED_MIN_KMH, check_speeds_kmh
 
@@ -61,13 +68,7 @@ def _write_campbell(path: Path, params, speeds_kmh, crit) -> None:
     if crit.found:
         for ax in axes:
             ax.axvline(crit.speed_kmh, color="r", ls="--", lw=0.8)
-    try:
-        fig.savefig(path, dpi=120)
-    except OSError as exc:
-        raise CliError(f"cannot write {path}: {exc.strerror or exc}") from None
-    finally:
-        plt.close(fig)
-    log(f"wrote {path}")
+    save_figure(fig, path)
 
 
 def _json_doc(speeds_kmh, result, crit) -> dict:

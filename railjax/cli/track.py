@@ -6,7 +6,7 @@ import argparse
 import math
 from pathlib import Path
 
-from railjax.cli._common import CliError, log, print_json
+from railjax.cli._common import CliError, log, print_json, save_figure
 
 _OUT_SUFFIXES = (".csv", ".npz")
 
@@ -110,13 +110,7 @@ def _write_plot(path: Path, tr, sigma_m: float) -> None:
 
     fig, axes = plt.subplots(2, 1, figsize=(8, 7), layout="constrained")
     plot_alignment(tr, sigma_m=sigma_m, axes=axes)
-    try:
-        fig.savefig(path, dpi=120)
-    except OSError as exc:
-        raise CliError(f"cannot write {path}: {exc.strerror or exc}") from None
-    finally:
-        plt.close(fig)
-    log(f"wrote {path}")
+    save_figure(fig, path)
 
 
 def run(args) -> int:
