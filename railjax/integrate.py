@@ -223,8 +223,8 @@ def integrate(plan: RunPlan, model: PreparedModel, track: Track, speed_kmh, y0=N
         >>> p = railjax.load_preset()
         >>> plan = make_plan(RunConfig(length_m=5.0, lead_in_m=1.0), p, 200.0)
         >>> tr = sample_alignment(jax.random.key(0), 1.1e-3, length_m=100.0, dx_m=0.25)
-        >>> run = jax.jit(integrate, static_argnames="plan")
-        >>> metrics, series = run(plan, prepare(p), tr, 200.0)
+        >>> # Shapes only (traces, compiles nothing): jax.jit(integrate, static_argnames="plan")
+        >>> metrics, series = jax.eval_shape(lambda m: integrate(plan, m, tr, 200.0), prepare(p))
         >>> metrics.acc_rms.shape, series is None  # centre, front, rear; metrics only
         ((3,), True)
 

@@ -1,7 +1,8 @@
-"""The public differentiable core: gradients, no hidden retraces, RK4's order, bounded memory.
+"""The public differentiable core: no hidden retraces, vmap = loop, RK4's order, bounded memory.
 
 Every claim README makes about the core goes through public functions here: ``integrate``,
-``sweep_members``, ``simulate``, ``sweep``, ``simulate_adaptive`` and ``rk4_step``.
+``simulate``, ``sweep``, ``simulate_adaptive``, ``modes`` and ``rk4_step``. The gradient of a
+Monte Carlo objective against finite differences is README's own snippet (``test_readme.py``).
 """
 
 import contextlib
@@ -12,12 +13,11 @@ import jax
 import jax.monitoring
 import jax.numpy as jnp
 import numpy as np
-import pytest
 from scipy.linalg import expm
 
 import railjax
 from railjax.dynamics import prepare
-from railjax.engine import RunConfig, TrackSpec, simulate, sweep, sweep_members
+from railjax.engine import RunConfig, TrackSpec, simulate, sweep
 from railjax.integrate import integrate, rk4_step
 from railjax.options import ModelOptions
 from railjax.plan import make_plan
@@ -51,40 +51,6 @@ def _track(seed, length_m, sigma=1.1e-3):
 
 
 # --- gradients ----------------------------------------------------------------------------------
-
-
-def test_monte_carlo_gradient_matches_central_difference(params):
-    # d(mean rms floor acceleration over seeds)/d(c_yc, speed) through sweep_members, the same
-    # public function the sweeps run (the README's gradient snippet at test size), in reverse
-    # mode (checkpointed) and in forward mode, against central differences. QN1 at 160 km/h
-    # keeps the wheelsets off the flange (max |u| 5.3 mm): the exact dead-band flange makes the
-    # derivative kink, and a central difference across a kink is only first-order accurate.
-    plan = make_plan(RunConfig(length_m=20.0, lead_in_m=25.0), params, 160.0)
-    n = 4
-    seeds, sigmas = jnp.arange(n), jnp.full(n, 0.8e-3)
-    spec = TrackSpec(taper_m=5.0)
-
-    @jax.jit
-    def objective(x):
-        c_yc, speed_kmh = x
-        model = prepare(railjax.with_values(params, c_yc=c_yc))
-        speeds = jnp.full(n, speed_kmh)
-        metrics, _ = sweep_members(plan, spec, model, seeds, sigmas, speeds)
-        return metrics.acc_rms.mean()
-
-    x0 = jnp.array([float(params.dampers.c_yc), 160.0])
-    grad = np.asarray(jax.jit(jax.grad(objective))(x0))
-    # Steps of 0.13 % of c_yc and 0.03 % of the speed; measured agreement 0.9e-6 and 1.3e-6.
-    for i, h in enumerate((20.0, 0.05)):
-        e = np.zeros(2)
-        e[i] = h
-        fd = (float(objective(x0 + e)) - float(objective(x0 - e))) / (2 * h)
-        assert grad[i] != 0.0
-        assert grad[i] == pytest.approx(fd, rel=1e-5), i
-    direction = jnp.array([1.0, 0.01])
-    _, forward = jax.jit(lambda x, d: jax.jvp(objective, (x,), (d,)))(x0, direction)
-    # Forward and reverse mode differentiate the same program: they agree to round-off.
-    assert float(forward) == pytest.approx(float(grad @ np.asarray(direction)), rel=1e-10)
 
 
 def test_vmap_of_integrate_equals_the_loop(params):

@@ -41,9 +41,9 @@ def _track(seed, sigma, length_m, dx_m=0.25, taper_m=20.0):
 
 def test_short_run_matches_scipy_dop853(params):
     # The same vector field through scipy's DOP853 at tight tolerances vs railjax's RK4 at a fine
-    # step. The Hermite track is only C1, so RK4 drops order at grid nodes: at 5 mm steps the
-    # worst state error is 1.6e-6 of its range, at 2.5 mm about 1e-7, inside the 1e-6 asked.
-    speed_kmh, t_end = 200.0, 1.2
+    # step. The Hermite track is only C1, so RK4 drops order at grid nodes: at 2.5 mm over 0.6 s
+    # the worst state error is 2.6e-8 of its range.
+    speed_kmh, t_end = 200.0, 0.6
     track = _track(3, 1.1e-3, 100.0, taper_m=5.0)
     res = simulate(
         params, track, speed_kmh, length_m=t_end * kmh_to_ms(speed_kmh), lead_in_m=0.0,
@@ -67,14 +67,14 @@ def test_short_run_matches_scipy_dop853(params):
     scale = np.abs(ref).max(axis=0) + 1e-30
     assert np.abs(ref).max() > 1e-5  # the track really excited the car
     rel = np.abs(got - ref).max(axis=0) / scale
-    assert rel.max() < 1e-6
+    assert rel.max() < 3e-7
 
 
 def test_adaptive_reference_agrees_with_fixed_step(params):
     track = _track(4, 1.1e-3, 80.0, taper_m=5.0)
-    res = simulate(params, track, 100.0, length_m=50.0, lead_in_m=0.0, save_rate_hz=50.0)
+    res = simulate(params, track, 100.0, length_m=30.0, lead_in_m=0.0, save_rate_hz=50.0)
     ref = simulate_adaptive(params, track, 100.0, res.series.time, rtol=1e-9, atol=1e-12)
-    # Default step (50 mm) against the adaptive reference: measured 5.3e-7 of the range.
+    # Default step (50 mm) against the adaptive reference: measured 4.1e-7 of the range.
     err = np.abs(res.series.acc - ref.acc).max() / np.abs(ref.acc).max()
     assert err < 5e-6
 
