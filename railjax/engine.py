@@ -54,6 +54,7 @@ from railjax.reference import outputs_at, simulate_adaptive
 from railjax.runtime import require_float64
 from railjax.track import Track, quality_sigma
 from railjax.units import check_speeds_kmh
+from railjax.vary import ParameterDesign, parameter_design, parameter_sets, stack_sets
 
 __all__ = [
     "DEFAULT_LEAD_IN_M",
@@ -249,7 +250,8 @@ def sweep_members(
     Args:
         plan: static run layout, stable at the lowest speed (:func:`make_plan`).
         spec: track synthesis settings.
-        model: prepared parameters (one set, shared by the members).
+        model: prepared parameters: one set shared by the members, or one per member (every
+            leaf with a leading ``(B,)`` axis, e.g. ``jax.vmap(prepare)`` of stacked sets).
         seeds: (B,) integer seeds.
         sigmas_m: (B,) D1-band standard deviations [m].
         speeds_kmh: (B,) speeds [km/h].
@@ -258,12 +260,14 @@ def sweep_members(
         ``(Metrics, Series | None)`` with a leading batch axis ``B``.
     """
     length = plan.track_length_m
+    # Shapes are static: a model whose scalars carry a batch axis is one per member.
+    model_axis = 0 if jnp.ndim(model.params.bodies.m_c) == 1 else None
 
-    def member(seed, sigma, speed_kmh):
+    def member(model, seed, sigma, speed_kmh):
         track = spec.sample(jax.random.key(seed), sigma, length)
         return integrate(plan, model, track, speed_kmh)
 
-    return jax.vmap(member)(seeds, sigmas_m, speeds_kmh)
+    return jax.vmap(member, in_axes=(model_axis, 0, 0, 0))(model, seeds, sigmas_m, speeds_kmh)
 
 
 sweep_chunk = jax.jit(sweep_members, static_argnames=("plan", "spec"))
@@ -275,8 +279,10 @@ class SweepResult:
     """Result of :func:`sweep`: numpy arrays with axes ``(quality, speed, seed, ...)``.
 
     Attributes:
-        metrics: :class:`Metrics`, each field shaped ``(n_quality, n_speed, n_seed, ...)``.
-        series: :class:`Series` shaped ``(n_quality, n_speed, n_seed, n_time, ...)`` or ``None``.
+        metrics: :class:`Metrics`, each field shaped ``(n_quality, n_speed, n_seed, ...)``,
+            preceded by ``design.shape`` when parameters were varied.
+        series: :class:`Series` shaped ``(n_quality, n_speed, n_seed, n_time, ...)`` (same
+            leading design axes) or ``None``.
         qualities: quality labels (``"QN1"``, ``"QN2"`` or ``"sigma=..."``).
         sigmas_m: (n_quality,) D1-band standard deviation of the alignment [m].
         speeds_kmh: (n_speed,) speeds [km/h].
@@ -284,6 +290,7 @@ class SweepResult:
             qualities: common random numbers).
         plan: the static run layout.
         settings: the sweep's settings (for results files).
+        design: the varied parameter sets (:class:`railjax.vary.ParameterDesign`), or ``None``.
     """
 
     metrics: Metrics
@@ -294,11 +301,17 @@ class SweepResult:
     seeds: np.ndarray
     plan: RunPlan
     settings: dict
+    design: ParameterDesign | None = None
 
     @property
     def n_failed(self) -> np.ndarray:
-        """(n_quality, n_speed) number of diverged members."""
+        """(``*design.shape``, n_quality, n_speed) number of diverged members."""
         return np.sum(self.metrics.diverged, axis=-1)
+
+    @property
+    def lead_dims(self) -> tuple[str, ...]:
+        """Names of the leading axes of every array: design dims, quality, speed, seed."""
+        return (self.design.dims if self.design else ()) + ("quality", "speed", "seed")
 
 
 def _levels(qualities, vmax_kmh, sigmas_m) -> tuple[np.ndarray, tuple[str, ...]]:
@@ -323,8 +336,14 @@ def _count(name: str, value) -> int:
 
 
 def _run_chunks(plan, spec, model, flat, chunk, progress) -> tuple[Metrics, Series | None]:
-    """Run the flat member arrays through :data:`sweep_chunk`, ``chunk`` at a time."""
-    total = flat[0].size
+    """Run the flat member arrays through :data:`sweep_chunk`, ``chunk`` at a time.
+
+    ``flat`` is ``[set index, seed, sigma, speed]`` per member; ``model`` is one shared
+    :class:`PreparedModel`, or numpy leaves with a leading set axis that the set indices pick from.
+    """
+    sets, *members = flat
+    total = sets.size
+    per_set = jnp.ndim(model.params.bodies.m_c) == 1
     outs = []
     bar = None
     if progress:
@@ -335,8 +354,15 @@ def _run_chunks(plan, spec, model, flat, chunk, progress) -> tuple[Metrics, Seri
         for start in range(0, total, chunk):
             # Pad the last chunk by repeating its last member: one compiled shape for all.
             idx = np.minimum(np.arange(start, start + chunk), total - 1)
-            args = _shard([jnp.asarray(a[idx]) for a in flat], chunk)
-            res = jax.tree_util.tree_map(np.asarray, sweep_chunk(plan, spec, model, *args))
+            args = [jnp.asarray(a[idx]) for a in members]
+            if per_set:  # each member's own prepared model, split over devices like the rest
+                pick = sets[idx]
+                m, args = _shard(
+                    (jax.tree_util.tree_map(lambda a, i=pick: a[i], model), args), chunk
+                )
+            else:
+                m, args = model, _shard(args, chunk)
+            res = jax.tree_util.tree_map(np.asarray, sweep_chunk(plan, spec, m, *args))
             n_real = min(chunk, total - start)
             outs.append(jax.tree_util.tree_map(lambda a, n=n_real: a[:n], res))
             if bar is not None:
@@ -345,6 +371,16 @@ def _run_chunks(plan, spec, model, flat, chunk, progress) -> tuple[Metrics, Seri
         if bar is not None:
             bar.close()
     return jax.tree_util.tree_map(lambda *a: np.concatenate(a, axis=0), *outs)
+
+
+def _models_and_plan(params, design, config, speeds):
+    """The prepared model(s) and the plan stable for every parameter set (the smallest step)."""
+    if design is None:
+        return prepare(params), make_plan(config, params, speeds)
+    sets = parameter_sets(params, design)
+    plan = min((make_plan(config, p, speeds) for p in sets), key=lambda pl: pl.step_m)
+    models = jax.jit(jax.vmap(prepare))(stack_sets(sets))
+    return jax.tree_util.tree_map(np.asarray, models), plan
 
 
 def sweep(
@@ -356,13 +392,14 @@ def sweep(
     sigmas_m: Sequence[float] | None = None,
     n_seeds: int = 16,
     seed0: int = 0,
+    vary=None,
     config: RunConfig | None = None,
     track: TrackSpec = TrackSpec(),
     chunk_size: int = 32,
     progress: bool = False,
     **settings,
 ) -> SweepResult:
-    """Monte Carlo sweep over track qualities x speeds x seeds through one compiled function.
+    """Monte Carlo sweep over [parameter sets x] track qualities x speeds x seeds, one program.
 
     Args:
         params: vehicle parameters.
@@ -372,12 +409,20 @@ def sweep(
         sigmas_m: explicit D1-band standard deviations [m] instead of ``qualities``.
         n_seeds: number of track realisations.
         seed0: first seed; seeds are ``seed0 .. seed0 + n_seeds - 1``.
+        vary: parameter sets replacing values of ``params`` (:mod:`railjax.vary`): a grid
+            ``{"c_yc": [10e3, 20e3], "conicity": [0.1, 0.2]}`` or a list of ``{name: value}``
+            sets, SI. Every set runs the same seeds (common random numbers) in the same
+            compiled chunks; the step is the one stable for the most demanding set.
         config: the run of every member (:class:`railjax.plan.RunConfig`; default metrics only).
         track: how tracks are synthesised (:class:`railjax.plan.TrackSpec`).
         chunk_size: members per compiled call (bounded memory; one compilation for all chunks;
             rounded up to a multiple of the device count).
         progress: show a progress bar on stderr.
         **settings: :class:`RunConfig` fields replacing those of ``config`` (``length_m=...``).
+
+    Returns:
+        :class:`SweepResult`; arrays shaped ``(*design.shape, quality, speed, seed, ...)`` with
+        ``vary``, ``(quality, speed, seed, ...)`` without.
     """
     require_float64()
     config = _config(config, settings, RunConfig())
@@ -388,23 +433,24 @@ def sweep(
     if isinstance(seed0, bool) or not isinstance(seed0, int | np.integer):
         raise ConfigError(f"seed0 must be an integer, got {seed0!r}")
     speeds = check_speeds_kmh(speeds_kmh)
-    plan = make_plan(config, params, speeds)
+    design = None if vary is None else parameter_design(vary)
+    model, plan = _models_and_plan(params, design, config, speeds)
     track.validate(plan.track_length_m, config.lead_in_m)
     _warn_single_device()
 
     seeds = np.arange(int(seed0), int(seed0) + n_seeds)
-    nq, ns, nn = len(sig), len(speeds), len(seeds)
-    g_sig, g_speed, g_seed = np.meshgrid(sig, speeds, seeds, indexing="ij")
-    flat = [g_seed.ravel().astype(np.int64), g_sig.ravel(), g_speed.ravel()]
+    lead = (design.shape if design else ()) + (len(sig), len(speeds), len(seeds))
+    n_sets = design.n_sets if design else 1
+    g_set, g_sig, g_speed, g_seed = np.meshgrid(
+        np.arange(n_sets), sig, speeds, seeds, indexing="ij"
+    )
+    flat = [g_set.ravel(), g_seed.ravel().astype(np.int64), g_sig.ravel(), g_speed.ravel()]
     n_dev = jax.local_device_count()
     chunk = -(-min(chunk_size, flat[0].size) // n_dev) * n_dev
-    metrics, series = _run_chunks(plan, track, prepare(params), flat, chunk, progress)
-
-    def grid(a):
-        return a.reshape((nq, ns, nn) + a.shape[1:])
-
-    metrics = jax.tree_util.tree_map(grid, metrics)
-    series = None if series is None else jax.tree_util.tree_map(grid, series)
+    metrics, series = _run_chunks(plan, track, model, flat, chunk, progress)
+    metrics, series = jax.tree_util.tree_map(
+        lambda a: a.reshape(lead + a.shape[1:]), (metrics, series)
+    )
     settings = {
         "qualities": list(labels),
         "vmax_kmh": float(vmax_kmh),
@@ -414,6 +460,7 @@ def sweep(
         "seed0": int(seed0),
         **_config_settings(config, plan),
         **dataclasses.asdict(track),
+        "vary": design.settings() if design else None,
     }
     return SweepResult(
         metrics=metrics,
@@ -424,6 +471,7 @@ def sweep(
         seeds=seeds,
         plan=plan,
         settings=settings,
+        design=design,
     )
 
 

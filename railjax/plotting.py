@@ -171,6 +171,8 @@ def _save(fig, path: Path) -> Path:
 def plot_sweep(result, outdir, *, params=None) -> list[Path]:
     """Write the figures of a sweep as PNG files, one set per (quality, speed).
 
+    A sweep over parameters draws :func:`plot_parameter_study` instead.
+
     For each (quality, speed): ``u_<q>_<v>kmh.png`` and ``acc_<q>_<v>kmh.png`` (time series of
     the first non-diverged seed; only with series), ``psd_<q>_<v>kmh.png`` (seed-averaged PSD;
     only with series) and ``umax_<q>_<v>kmh.png`` (max |u| per wheelset over seeds).
@@ -187,6 +189,8 @@ def plot_sweep(result, outdir, *, params=None) -> list[Path]:
 
     from railjax.results import evaluated_samples, sweep_psd
 
+    if getattr(result, "design", None) is not None:
+        return plot_parameter_study(result, outdir)
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
     clearance = None if params is None else float(np.asarray(params.track.clearance))
@@ -235,6 +239,83 @@ def plot_sweep(result, outdir, *, params=None) -> list[Path]:
                 ax = plot_spectrum(f, psd[iq, iv], ax=fig.add_subplot())
                 ax.set_title(f"{title}: PSD averaged over {ok.size} seeds")
                 written.append(_save(fig, outdir / f"psd_{tag}.png"))
+    return written
+
+
+def _worst_point_rms(result) -> np.ndarray:
+    """Rms floor acceleration at the worst point [m/s^2], NaN for diverged members.
+
+    Shaped ``(*design.shape, quality, speed, seed)``.
+    """
+    rms = np.max(np.asarray(result.metrics.acc_rms, float), axis=-1)
+    return np.where(np.asarray(result.metrics.diverged, bool), np.nan, rms)
+
+
+def plot_metric_vs_parameter(values, median, p5, p95, *, name: str, unit: str, ax=None):
+    """Median and 5-95 % band of a metric (n,) against one parameter's values (n,) [SI]."""
+    ax = _axes(ax)
+    ax.fill_between(values, p5, p95, alpha=0.25, label="5-95 % over seeds")
+    ax.plot(values, median, "o-", label="median")
+    ax.set_xlabel(f"{name} [{unit}]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize="small")
+    return ax
+
+
+def plot_metric_map(x, y, z, *, names: tuple[str, str], units: tuple[str, str], label: str,
+                    ax=None):  # fmt: skip
+    """Heat map with contour lines of ``z (len(x), len(y))`` over two parameters [SI]."""
+    ax = _axes(ax)
+    mesh = ax.pcolormesh(x, y, np.asarray(z).T, shading="nearest", cmap="viridis")
+    if len(x) > 1 and len(y) > 1 and np.isfinite(z).sum() > 3:
+        lines = ax.contour(x, y, np.asarray(z).T, colors="w", linewidths=0.8)
+        ax.clabel(lines, fontsize="x-small", fmt="%.3g")
+    ax.figure.colorbar(mesh, ax=ax, label=label)
+    ax.set_xlabel(f"{names[0]} [{units[0]}]")
+    ax.set_ylabel(f"{names[1]} [{units[1]}]")
+    return ax
+
+
+def plot_parameter_study(result, outdir) -> list[Path]:
+    """Figures of a sweep over a parameter grid: one per (quality, speed).
+
+    One varied parameter: ``vary_<q>_<v>kmh.png``, the median and 5-95 % band over seeds of the
+    rms floor acceleration at the worst point against the parameter. Two: a heat map with
+    contour lines of its median (the first parameter along x). Other designs draw nothing.
+    """
+    from matplotlib.figure import Figure
+
+    from railjax.params import UNITS
+
+    design = result.design
+    if not design.is_grid or len(design.names) > 2:
+        return []
+    outdir = Path(outdir)
+    outdir.mkdir(parents=True, exist_ok=True)
+    worst = _worst_point_rms(result)
+    written = []
+    for iq, q in enumerate(result.qualities):
+        for iv, v in enumerate(np.asarray(result.speeds_kmh, float)):
+            cell = worst[..., iq, iv, :]  # (*design.shape, seed)
+            fig = Figure(figsize=(7, 4.5), layout="constrained")
+            ax = fig.add_subplot()
+            names = design.names
+            label = "rms floor acceleration, worst point, median [m/s^2]"
+            if len(names) == 1:
+                lo, med, hi = np.nanpercentile(cell, [5.0, 50.0, 95.0], axis=-1)
+                plot_metric_vs_parameter(
+                    design.axes[names[0]], med, lo, hi, name=names[0], unit=UNITS[names[0]],
+                    ax=ax,
+                )  # fmt: skip
+                ax.set_ylabel("rms floor acceleration, worst point [m/s^2]")
+            else:
+                plot_metric_map(
+                    design.axes[names[0]], design.axes[names[1]], np.nanmedian(cell, axis=-1),
+                    names=names, units=(UNITS[names[0]], UNITS[names[1]]), label=label, ax=ax,
+                )  # fmt: skip
+            ax.set_title(f"{q}, {v:g} km/h, {cell.shape[-1]} seeds")
+            tag = f"{q}_{v:g}kmh".replace("=", "").replace("/", "_")
+            written.append(_save(fig, outdir / f"vary_{tag}.png"))
     return written
 
 

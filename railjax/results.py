@@ -26,6 +26,11 @@ Dataset layout (a single run drops the ``quality``, ``speed`` and ``seed`` dimen
              over the non-diverged seeds; psd_n_members (quality, speed);
              peak_frequency [Hz], peak_level (quality, speed, point, peak)
 
+**Parameter studies.** A sweep with ``vary=`` (:mod:`railjax.vary`) puts one dimension per
+varied parameter before ``quality`` (a grid; the parameter's values [SI] are its coordinate, with
+``units``), or one dimension ``set`` with each parameter as a coordinate along it (a list of
+sets). Metrics, series and spectra all carry them.
+
 **The ``time`` dimension.** The engine saves on a grid uniform in *distance* (every
 ``n_sub`` steps of ``step_m``), the same for every member, so one speed's samples are uniform
 in time but the time step differs between speeds (``t = x / speed``). The series therefore share
@@ -76,6 +81,7 @@ from railjax.engine import POINTS, STATUS_NAMES
 from railjax.params import UNITS, VehicleParams, to_dict
 from railjax.stats import finite_members, percentile_band
 from railjax.units import kmh_to_ms
+from railjax.vary import SET_DIM
 
 N_PEAKS = 5
 """Peaks kept per spectrum."""
@@ -148,15 +154,19 @@ def sweep_psd(
         ``(f, psd, n_members)``: ``f`` (n_f,) common grid [Hz]; ``psd`` (n_quality, n_speed, 3,
         n_f) one-sided [(m/s^2)^2/Hz], the mean over non-diverged seeds (NaN above a speed's
         Nyquist frequency, or where every seed diverged); ``n_members`` (n_quality, n_speed) the
-        seeds averaged.
+        seeds averaged. A sweep with varied parameters has the design's axes first.
     """
     if result.series is None:
         raise ValueError("the sweep kept no time series (run it with save_rate_hz)")
-    acc = np.asarray(result.series.acc)  # (nq, ns, nn, n, 3)
+    design_shape = _design_shape(result)
+    # Varied parameter sets are spectra of their own: fold them into the quality axis.
+    acc = np.asarray(result.series.acc)
+    acc = acc.reshape((-1,) + acc.shape[len(design_shape) + 1 :])  # (sets*nq, ns, nn, n, 3)
     keep = evaluated_samples(result.plan, acc.shape[3])
     if keep.sum() < 2:
         raise ValueError("fewer than 2 saved samples in the evaluated stretch")
-    valid = ~np.asarray(result.metrics.diverged, dtype=bool)  # (nq, ns, nn)
+    valid = ~np.asarray(result.metrics.diverged, dtype=bool)
+    valid = valid.reshape((-1,) + valid.shape[len(design_shape) + 1 :])  # (sets*nq, ns, nn)
     rates = sampling_rates_hz(result.plan, result.speeds_kmh)
     grids, means = [], []
     for i, fs in enumerate(rates):
@@ -167,7 +177,8 @@ def sweep_psd(
     psd = np.stack(
         [spectra.interpolate_psd(f, g, f_common) for f, g in zip(grids, means, strict=True)], 1
     )
-    return f_common, psd, valid.sum(axis=-1)
+    lead = design_shape + (len(result.qualities),)
+    return f_common, psd.reshape(lead + psd.shape[1:]), valid.sum(axis=-1).reshape(lead + (-1,))
 
 
 # --- datasets ----------------------------------------------------------------------------------
@@ -235,6 +246,30 @@ def _base_coords(params) -> dict[str, Any]:
     }
 
 
+def _design_shape(result) -> tuple[int, ...]:
+    design = getattr(result, "design", None)
+    return design.shape if design is not None else ()
+
+
+def _design_dims(result) -> tuple[str, ...]:
+    design = getattr(result, "design", None)
+    return design.dims if design is not None else ()
+
+
+def _design_coords(design) -> dict[str, Any]:
+    """Coordinates of the varied parameters: one dimension each (grid) or along ``set``."""
+    if design is None:
+        return {}
+    out: dict[str, Any] = {}
+    if not design.is_grid:
+        out[SET_DIM] = (SET_DIM, np.arange(design.n_sets), {"long_name": "parameter set"})
+    for name in design.names:
+        dim = name if design.is_grid else SET_DIM
+        attrs = _attrs(UNITS[name], f"varied parameter {name}")
+        out[name] = (dim, np.asarray(design.axes[name], dtype=float), attrs)
+    return out
+
+
 def _psd_attrs(segment_s: float) -> dict[str, Any]:
     return _attrs(
         "(m/s^2)^2/Hz",
@@ -268,7 +303,8 @@ def sweep_to_dataset(
         include_state: also store the 38-entry state series (large).
         segment_s: Welch segment duration [s] of the stored spectra.
     """
-    lead = ("quality", "speed", "seed")
+    design_dims = _design_dims(result)
+    lead = design_dims + ("quality", "speed", "seed")
     m = result.metrics
     data = _metric_vars(m, lead)
     coords: dict[str, Any] = {
@@ -280,6 +316,7 @@ def sweep_to_dataset(
         ),
         "speed": ("speed", np.asarray(result.speeds_kmh, float), _attrs("km/h", "speed")),
         "seed": ("seed", np.asarray(result.seeds, np.int64), {"long_name": "track seed"}),
+        **_design_coords(getattr(result, "design", None)),
         **_base_coords(params),
     }
     attrs: dict[str, Any] = {
@@ -298,7 +335,7 @@ def sweep_to_dataset(
         )
         coords["time_s"] = (
             ("speed", "time"),
-            np.asarray(s.time, dtype=float)[0, :, 0, :],
+            np.asarray(s.time, dtype=float)[(0,) * len(design_dims) + (0, slice(None), 0)],
             _attrs("s", "time from the start of the run"),
         )
         coords["evaluated"] = (
@@ -322,14 +359,16 @@ def sweep_to_dataset(
         coords["frequency"] = ("frequency", f, _attrs("Hz", "frequency"))
         coords["peak"] = ("peak", np.arange(1, N_PEAKS + 1), {"long_name": "peak rank by level"})
         data["psd"] = xr.Variable(
-            ("quality", "speed", "point", "frequency"),
+            design_dims + ("quality", "speed", "point", "frequency"),
             psd,
             {**_psd_attrs(segment_s), "averaged_over": "non-diverged seeds"},
         )
         data["psd_n_members"] = xr.Variable(
-            ("quality", "speed"), n_used.astype(np.int32), _attrs("1", "seeds averaged in psd")
+            design_dims + ("quality", "speed"),
+            n_used.astype(np.int32),
+            _attrs("1", "seeds averaged in psd"),
         )
-        data.update(_peak_vars(f, psd, ("quality", "speed", "point", "peak")))
+        data.update(_peak_vars(f, psd, design_dims + ("quality", "speed", "point", "peak")))
     return xr.Dataset(data, coords=coords, attrs=attrs)
 
 
@@ -516,52 +555,92 @@ def summarise(result, *, segment_s: float = spectra.DEFAULT_SEGMENT_S) -> dict[s
     point's peaks with their levels [(m/s^2)^2/Hz]. Both are empty without series. Values that
     cannot be computed (every seed diverged) are ``None``.
 
+    A sweep with varied parameters (``vary=``) adds ``"parameters": {name: value}`` [SI] to each
+    run, ``"vary"`` (the design: kind, dims, values, units) and ``"grid"``: one nesting level per
+    varied parameter, keyed by the parameter's name and then by its value (``%g``), down to
+    ``{"runs": [...]}`` of that set, e.g. ``grid["c_yc"]["15000"]["c_xc"]["25000"]["runs"]``; a
+    list design nests once, ``grid["set"]["0"] = {"parameters", "runs"}``.
+
     Returns:
         ``{"runs": [{"quality", "sigma_mm", "speed_kmh", "n_seeds", "points": {point: {"max":
         {"median", "p5", "p95"}, "rms": {...}}}, "wheelset_max_u_mm": {"median": [4], "p95":
         [4]}, "spectral_peaks_hz": [...], "spectral_peaks": {point: [{"frequency_hz",
-        "level"}]}, "n_flange_contact", "n_failed"}, ...]}``, quality-major order.
+        "level"}]}, "n_flange_contact", "n_failed"}, ...]}``, (set-,) quality-major order.
     """
-    m = result.metrics
-    acc_max, acc_rms = np.asarray(m.acc_max, float), np.asarray(m.acc_rms, float)
-    u_max = np.asarray(m.u_max, float)
-    diverged = np.asarray(m.diverged, bool)
-    flange = np.asarray(m.flange_contact, bool)
     psd = None
     if result.series is not None:
         try:
             f, psd, _ = sweep_psd(result, segment_s=segment_s)
         except ValueError:
             psd = None
-    runs = []
-    for iq, quality in enumerate(result.qualities):
-        for iv, speed in enumerate(np.asarray(result.speeds_kmh, float)):
-            ok = ~diverged[iq, iv]
-            points = {
-                p: {
-                    "max": percentile_band(acc_max[iq, iv, :, ip], where=ok),
-                    "rms": percentile_band(acc_rms[iq, iv, :, ip], where=ok),
-                }
-                for ip, p in enumerate(POINTS)
+    design = getattr(result, "design", None)
+    set_indices = list(np.ndindex(design.shape)) if design is not None else [()]
+    runs, by_set = [], []
+    for k, index in enumerate(set_indices):
+        block = []
+        for iq in range(len(result.qualities)):
+            for iv in range(len(result.speeds_kmh)):
+                cell = index + (iq, iv)
+                run = _run_summary(result, cell, None if psd is None else (f, psd[cell]))
+                if design is not None:
+                    run = {"parameters": design.set_values(k), **run}
+                block.append(run)
+        runs.extend(block)
+        by_set.append(block)
+    out: dict[str, Any] = {"runs": runs}
+    if design is not None:
+        out["vary"] = design.settings()
+        out["grid"] = _nest(design, by_set)
+    return out
+
+
+def _run_summary(result, cell: tuple[int, ...], spectrum) -> dict[str, Any]:
+    """Statistics over the seeds of one (set..., quality, speed) cell."""
+    m = result.metrics
+    acc_max, acc_rms = np.asarray(m.acc_max, float)[cell], np.asarray(m.acc_rms, float)[cell]
+    u_max = np.asarray(m.u_max, float)[cell]
+    diverged = np.asarray(m.diverged, bool)[cell]
+    ok = ~diverged
+    points = {
+        p: {
+            "max": percentile_band(acc_max[:, ip], where=ok),
+            "rms": percentile_band(acc_rms[:, ip], where=ok),
+        }
+        for ip, p in enumerate(POINTS)
+    }
+    u_mm = [finite_members(u_max[:, j] * 1e3, ok) for j in range(u_max.shape[-1])]
+    peaks_hz, per_point = ([], {p: [] for p in POINTS}) if spectrum is None else _peaks(*spectrum)
+    iq, iv = cell[-2], cell[-1]
+    return {
+        "quality": str(result.qualities[iq]),
+        "sigma_mm": float(np.asarray(result.sigmas_m)[iq]) * 1e3,
+        "speed_kmh": float(np.asarray(result.speeds_kmh, float)[iv]),
+        "n_seeds": int(diverged.shape[-1]),
+        "points": points,
+        "wheelset_max_u_mm": {
+            "median": [float(np.median(u)) if u.size else None for u in u_mm],
+            "p95": [float(np.percentile(u, 95.0)) if u.size else None for u in u_mm],
+        },
+        "spectral_peaks_hz": peaks_hz,
+        "spectral_peaks": per_point,
+        "n_flange_contact": int(np.sum(np.asarray(m.flange_contact, bool)[cell])),
+        "n_failed": int(np.sum(diverged)),
+    }
+
+
+def _nest(design, by_set: list[list[dict]]) -> dict[str, Any]:
+    """One nesting level per varied parameter (grid) or per set (list), runs at the leaves."""
+    if not design.is_grid:
+        return {
+            SET_DIM: {
+                str(k): {"parameters": design.set_values(k), "runs": runs}
+                for k, runs in enumerate(by_set)
             }
-            u_mm = [finite_members(u_max[iq, iv, :, j] * 1e3, ok) for j in range(u_max.shape[-1])]
-            u_med = [float(np.median(u)) if u.size else None for u in u_mm]
-            u_p95 = [float(np.percentile(u, 95.0)) if u.size else None for u in u_mm]
-            peaks_hz, per_point = (
-                ([], {p: [] for p in POINTS}) if psd is None else _peaks(f, psd[iq, iv])
-            )
-            runs.append(
-                {
-                    "quality": str(quality),
-                    "sigma_mm": float(np.asarray(result.sigmas_m)[iq]) * 1e3,
-                    "speed_kmh": float(speed),
-                    "n_seeds": int(diverged.shape[-1]),
-                    "points": points,
-                    "wheelset_max_u_mm": {"median": u_med, "p95": u_p95},
-                    "spectral_peaks_hz": peaks_hz,
-                    "spectral_peaks": per_point,
-                    "n_flange_contact": int(np.sum(flange[iq, iv])),
-                    "n_failed": int(np.sum(diverged[iq, iv])),
-                }
-            )
-    return {"runs": runs}
+        }
+    root: dict[str, Any] = {}
+    for k, runs in enumerate(by_set):
+        node = root
+        for name, value in design.set_values(k).items():
+            node = node.setdefault(name, {}).setdefault(f"{value:g}", {})
+        node["runs"] = runs
+    return root

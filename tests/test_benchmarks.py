@@ -42,3 +42,12 @@ def test_gradient_memory_script_runs(capsys):
     )  # fmt: skip
     out = json.loads(capsys.readouterr().out)
     assert out["rows"][0]["reverse"]["temp_bytes"] > 0
+
+
+@pytest.mark.slow
+def test_parameter_sweep_script_runs(capsys):
+    _load("parameter_sweep").main(
+        ["--sets", "2", "--seeds", "2", "--length-m", "2", "--repeats", "1", "--json"]
+    )
+    out = json.loads(capsys.readouterr().out)
+    assert out["members"] == 4 and out["ratio_grid_vs_seeds"] > 0

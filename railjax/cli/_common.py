@@ -74,3 +74,32 @@ def save_figure(fig, path) -> None:
     finally:
         plt.close(fig)
     log(f"wrote {path}")
+
+
+def add_vary_argument(parser: argparse.ArgumentParser) -> None:
+    """Repeatable ``--vary NAME=LO:HI:N`` / ``--vary NAME=V1,V2,...`` (SI): a parameter grid."""
+    parser.add_argument(
+        "--vary",
+        action="append",
+        default=[],
+        metavar="NAME=LO:HI:N|V1,V2,...",
+        help="vary a parameter over N linearly spaced values or a list, SI units (repeatable: "
+        "the full grid of all --vary), e.g. --vary c_yc=5e3:40e3:8",
+    )
+
+
+def vary_grid(args: argparse.Namespace) -> dict | None:
+    """The ``{name: values}`` grid of the ``--vary`` options, or ``None`` (bad input: CliError)."""
+    from railjax.errors import ConfigError
+    from railjax.vary import parse_vary
+
+    grid: dict = {}
+    try:
+        for text in args.vary:
+            name, values = parse_vary(text)
+            if name in grid:
+                raise ConfigError(f"--vary {name} is given twice")
+            grid[name] = values
+    except ConfigError as exc:
+        raise CliError(str(exc)) from None
+    return grid or None

@@ -5,6 +5,11 @@ over seeds of the max and rms floor lateral accelerations [m/s^2] at the three p
 wheelset displacement per wheelset [mm], the spectral peaks [Hz], and the counts of runs with
 flange contact and of failed (diverged) runs. ``--out`` writes the whole sweep as netCDF
 (:func:`railjax.results.sweep_to_dataset`), ``--plot`` the figures.
+
+``--vary NAME=LO:HI:N`` or ``--vary NAME=V1,V2,...`` (repeatable, SI) runs the full grid of the
+varied parameters in the same compiled sweep; ``--json`` then gains ``"vary"`` (the design) and
+``"grid"``, one nesting level per varied parameter keyed by name and value (``%g``) down to that
+set's ``"runs"``, and each run names its ``"parameters"``; ``--plot`` draws the comfort map.
 """
 
 from __future__ import annotations
@@ -15,7 +20,15 @@ import os
 import sys
 from pathlib import Path
 
-from railjax.cli._common import CliError, add_vehicle_arguments, log, print_json, vehicle_params
+from railjax.cli._common import (
+    CliError,
+    add_vary_argument,
+    add_vehicle_arguments,
+    log,
+    print_json,
+    vary_grid,
+    vehicle_params,
+)
 from railjax.units import SPEED_MAX_KMH, SPEED_MIN_KMH
 
 _QUALITIES = ("QN1", "QN2")
@@ -50,6 +63,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "--length-m", type=float, default=1000.0, help="evaluated length [m] (default: 1000)"
     )
     add_vehicle_arguments(p)
+    add_vary_argument(p)
     p.add_argument(
         "--save-rate-hz", type=float, default=100.0,
         help="rate of the kept time series at the lowest speed [Hz] (the save grid is uniform "
@@ -98,6 +112,8 @@ def _fmt(band: dict, scale: float = 1.0) -> str:
 
 def _print_table(summary: dict) -> None:
     for r in summary["runs"]:
+        if "parameters" in r:
+            print(", ".join(f"{k} = {v:g}" for k, v in r["parameters"].items()) + ":")
         print(
             f"{r['quality']} (sigma {r['sigma_mm']:.2f} mm), {r['speed_kmh']:g} km/h, "
             f"{r['n_seeds']} seeds: {r['n_failed']} failed, "
@@ -129,8 +145,14 @@ def run(args) -> int:
             quality_sigma(q, args.vmax_kmh)
         config = RunConfig(length_m=args.length_m, save_rate_hz=args.save_rate_hz)
         make_plan(config, params, args.speed_kmh)
+        vary = vary_grid(args)
+        sets = ""
+        if vary is not None:
+            from railjax.vary import parameter_design, parameter_sets
+
+            sets = f"{len(parameter_sets(params, parameter_design(vary)))} parameter sets x "
         log(
-            f"simulate: {len(args.quality)} quality x {len(args.speed_kmh)} speed x "
+            f"simulate: {sets}{len(args.quality)} quality x {len(args.speed_kmh)} speed x "
             f"{args.seeds} seeds, {args.length_m:g} m each"
         )
         result = sweep(
@@ -140,6 +162,7 @@ def run(args) -> int:
             vmax_kmh=args.vmax_kmh,
             n_seeds=args.seeds,
             seed0=args.seed0,
+            vary=vary,
             config=config,
             progress=not args.no_progress and sys.stderr.isatty(),
         )
