@@ -225,3 +225,20 @@ def test_configure_after_jax_started_warns_and_keeps_one_device():
     n_warnings, devices, float64, *message = out.stdout.split()
     assert (n_warnings, devices, float64) == ("1", "1", "True")
     assert "before any JAX computation" in " ".join(message)
+
+
+def test_sweep_on_one_device_of_several_cores_warns():
+    # No configure(host_devices=...): a sweep must say it uses one core, not run silently.
+    code = (
+        "import os, warnings, railjax; railjax.configure()\n"
+        "from railjax.engine import RunConfig, TrackSpec, sweep\n"
+        "with warnings.catch_warnings(record=True) as w:\n"
+        "    warnings.simplefilter('always')\n"
+        "    sweep(railjax.load_preset(), speeds_kmh=[150.0], n_seeds=1,\n"
+        "          track=TrackSpec(taper_m=5.0), config=RunConfig(length_m=40.0, lead_in_m=10.0))\n"
+        "print(os.cpu_count(), sum('railjax sweeps run on 1 of' in str(x.message) for x in w))\n"
+    )
+    out = _python(code)
+    assert out.returncode == 0, out.stderr
+    cores, n_warnings = out.stdout.split()
+    assert n_warnings == ("1" if int(cores) > 1 else "0")
