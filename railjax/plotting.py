@@ -321,3 +321,107 @@ def plot_campbell(result, axes=None, *, max_frequency_hz: float | None = 20.0):
     if shown:
         ax_f.legend(fontsize=7, ncol=2, loc="best")
     return ax_f, ax_z
+
+
+def plot_critical_speed_map(cmap, *, speed_kmh=None, ax=None):
+    """Linear critical speed over one or two varied parameters, with the operating speed(s).
+
+    One parameter: the critical speed against the parameter, a dashed line at each operating
+    speed. Two parameters of a grid: a heat map (first parameter along x, second along y) with
+    contour lines, the operating speeds as thick red contours. Sets with no crossing in the
+    search range are marked: ``^`` stable up to ``v_max_kmh``, ``x`` unstable at ``v_min_kmh``
+    (left blank on the heat map). A list of two-parameter sets is drawn as coloured points.
+
+    Args:
+        cmap: a :class:`railjax.modes.CriticalSpeedMap` of one or two varied parameters.
+        speed_kmh: operating speed(s) [km/h] to mark, or ``None``.
+        ax: Axes to draw on (default: a new figure).
+
+    Returns:
+        The Axes.
+
+    Raises:
+        ValueError: more than two varied parameters.
+    """
+    import matplotlib
+
+    from railjax.params import UNITS
+
+    design = cmap.design
+    if len(design.names) > 2:
+        raise ValueError(
+            f"plot_critical_speed_map draws one or two varied parameters, got {design.names}"
+        )
+    ax = _axes(ax)
+    ops = [] if speed_kmh is None else [float(v) for v in np.atleast_1d(speed_kmh)]
+    v = np.asarray(cmap.speed_kmh, dtype=float)
+    stable = ~np.asarray(cmap.found) & ~np.asarray(cmap.unstable_at_v_min)
+    unstable = np.asarray(cmap.unstable_at_v_min)
+    label = {n: f"{n} [{UNITS[n]}]" for n in design.names}
+    title = f"linear critical speed ({cmap.options.creep_law} creep)"
+    crit_label = "linear critical speed [km/h]"
+    if len(design.names) == 1:
+        (name,) = design.names
+        x = np.asarray(design.axes[name], dtype=float)
+        order = np.argsort(x, kind="stable")
+        ax.plot(x[order], v[order], "o-", ms=4, label="critical speed")
+        if stable.any():
+            ax.plot(x[stable], np.full(stable.sum(), cmap.v_max_kmh), "^", color="C2",
+                    label=f"stable to {cmap.v_max_kmh:g} km/h")  # fmt: skip
+        if unstable.any():
+            ax.plot(x[unstable], np.full(unstable.sum(), cmap.v_min_kmh), "x", color="C3",
+                    label=f"unstable at {cmap.v_min_kmh:g} km/h")  # fmt: skip
+        for i, s in enumerate(ops):
+            ax.axhline(s, color="r", ls="--", lw=1.0, label="operating speed" if i == 0 else None)
+        ax.set_xlabel(label[name])
+        ax.set_ylabel(crit_label)
+        ax.legend(loc="best", fontsize="small")
+        ax.set_title(title)
+        return ax
+    nx, ny = design.names
+    notes: list[str] = []  # what the title says about the operating speeds
+    colours = matplotlib.colormaps["viridis"].with_extremes(bad="0.85")
+    if not design.is_grid:
+        x, y = (np.asarray(design.axes[n], dtype=float) for n in (nx, ny))
+        pts = ax.scatter(x, y, c=np.ma.masked_invalid(v), cmap=colours, s=40)
+        ax.figure.colorbar(pts, ax=ax, label=crit_label)
+    else:
+        ix = np.argsort(design.axes[nx], kind="stable")
+        iy = np.argsort(design.axes[ny], kind="stable")
+        x = np.asarray(design.axes[nx], dtype=float)[ix]
+        y = np.asarray(design.axes[ny], dtype=float)[iy]
+        # (n_x, n_y) grid, rows along x: transpose for pcolormesh's (rows = y) layout.
+        z = np.ma.masked_invalid(v[np.ix_(ix, iy)].T)
+        stable, unstable = stable[np.ix_(ix, iy)].T, unstable[np.ix_(ix, iy)].T
+        mesh = ax.pcolormesh(x, y, z, shading="nearest", cmap=colours)
+        ax.figure.colorbar(mesh, ax=ax, label=crit_label)
+        if min(z.shape) >= 2 and z.count() >= 4:
+            from matplotlib.ticker import MaxNLocator
+
+            lo, hi = float(z.min()), float(z.max())
+            levels = sorted({s for s in ops if lo < s < hi})
+            # Thin black contours at round speeds, leaving the operating speeds to the red ones.
+            ticks = [t for t in MaxNLocator(8).tick_values(lo, hi) if lo < t < hi]
+            ticks = [t for t in ticks if all(abs(t - s) > 1e-6 * hi for s in levels)]
+            if ticks:
+                lines = ax.contour(x, y, z, levels=ticks, colors="k", linewidths=0.6)
+                ax.clabel(lines, fmt="%g", fontsize="x-small")
+            if levels:
+                op = ax.contour(x, y, z, levels=levels, colors="r", linewidths=2.0)
+                ax.clabel(op, fmt="%g km/h", fontsize="small")
+                notes.append(f"red: {', '.join(f'{s:g}' for s in levels)} km/h")
+            notes += [f"all > {s:g} km/h" for s in ops if s <= lo]
+            notes += [f"all < {s:g} km/h" for s in ops if s >= hi]
+        x, y = np.meshgrid(x, y)
+    if stable.any():
+        ax.plot(x[stable], y[stable], "^", color="w", mec="k",
+                label=f"stable to {cmap.v_max_kmh:g} km/h")  # fmt: skip
+    if unstable.any():
+        ax.plot(x[unstable], y[unstable], "x", color="C3",
+                label=f"unstable at {cmap.v_min_kmh:g} km/h")  # fmt: skip
+    if stable.any() or unstable.any():
+        ax.legend(loc="best", fontsize="small")
+    ax.set_xlabel(label[nx])
+    ax.set_ylabel(label[ny])
+    ax.set_title("; ".join([title, *notes]))
+    return ax
