@@ -13,6 +13,7 @@ import pytest
 
 import railjax
 from railjax import modes as M
+from railjax.cli import main
 from railjax.options import ModelOptions
 
 # Four sets in every map below (2 x 2 grid or a list of 4): one compiled program for the module.
@@ -171,7 +172,7 @@ def test_bad_search_raises(params):
         M.modes_map(params, GRID, 700.0)
 
 
-# --- plots -------------------------------------------------------------------------------------
+# --- plots and the command line -------------------------------------------------------------------
 
 
 def test_plot_map_and_curve(params, grid_map):
@@ -191,3 +192,54 @@ def test_plot_map_and_curve(params, grid_map):
     assert ax.get_ylabel() == "linear critical speed [km/h]"
     labels = ax.get_legend_handles_labels()[1]
     assert {"stable to 400 km/h", "unstable at 200 km/h", "operating speed"} <= set(labels)
+
+
+def _exit_status(argv):
+    try:
+        return main(argv)
+    except SystemExit as exc:  # argparse errors exit directly
+        return exc.code
+
+
+def test_cli_vary_json(capsys, grid_map):
+    argv = ["modes", "--vary", "conicity=0.1:0.3:2", "--vary", "c_xc=10e3,40e3", "--json"]
+    assert main([*argv, "--speed-kmh", "200"]) == 0
+    out = capsys.readouterr().out.strip().splitlines()
+    assert len(out) == 1
+    doc = json.loads(out[0])
+    assert doc["speed_kmh"] == [200.0] and doc["vary"]["dims"] == ["conicity", "c_xc"]
+    leaf = doc["sets"]["conicity"]["0.3"]["c_xc"]["40000"]
+    assert leaf["critical_speed_kmh"] == pytest.approx(grid_map.speed_kmh[1, 1], abs=1e-9)
+    (least,) = leaf["least_damped"]
+    assert least["speed_kmh"] == 200.0 and least["damping_ratio"] < 0  # above v_crit ~161 km/h
+
+
+def test_cli_vary_text_and_plot(capsys, tmp_path):
+    png = tmp_path / "map.png"
+    argv = ["modes", "--vary", "conicity=0.1,0.3", "--vary", "c_xc=10e3,40e3", "--plot", str(png)]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "linear critical speed of 4 parameter set(s)" in out and "at 200 km/h:" in out
+    assert png.stat().st_size > 0
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["--vary", "nosuch=1:2:3"],
+        ["--vary", "conicity"],
+        ["--vary", "conicity="],
+        ["--vary", "conicity=0.1:0.3"],
+        ["--vary", "conicity=0.1:0.3:0"],
+        ["--vary", "conicity=0.1,abc"],
+        ["--vary", "conicity=-0.1,0.2"],
+        ["--vary", "conicity=0.1", "--vary", "conicity=0.2"],
+        ["--vary", "conicity=0.1", "--vary", "c_xc=1e4", "--vary", "c_yc=1e4", "--plot", "a.png"],
+        ["--vary", "conicity=0.1", "--speed-kmh", "700"],
+    ],
+)
+def test_cli_vary_bad_input(argv, capsys):
+    assert _exit_status(["modes", *argv, "--json"]) == 2
+    err = capsys.readouterr()
+    assert err.out == ""
+    assert len(err.err.strip().splitlines()) == 1 and err.err.startswith("railjax: error:")

@@ -1,4 +1,18 @@
-"""``railjax modes``: modes of the linearised car at given speeds, and its linear critical speed."""
+"""``railjax modes``: modes of the linearised car at given speeds, and its linear critical speed.
+
+With ``--vary NAME=LO:HI:N`` or ``--vary NAME=V1,V2,...`` (SI, repeatable) the critical speed is
+computed for every combination of the values (a grid, one compiled program for all sets) and,
+at each ``--speed-kmh``, the least-damped mode of every set. ``--json`` then prints
+``{"speed_kmh", "vary", "critical_search_kmh", "tol_kmh", "creep_law", "sets"}``, where ``sets``
+nests one level per varied parameter in the order given,
+``{"conicity": {"0.1": {"c_xc": {"25000": record}}}}`` (value keys: the shortest decimal of
+the SI value), and a record holds ``critical_speed_kmh`` (null if none in the search range),
+``found``, ``unstable_at_search_start``, ``critical_mode``, ``critical_frequency_hz``,
+``margin`` (max Re lam [1/s] at the end of the search where not found) and ``least_damped``,
+one entry per ``--speed-kmh`` (``speed_kmh``, ``frequency_hz``, ``damping_ratio``, ``mode``,
+``max_real_part``). ``--plot`` draws the critical speed against one varied parameter, or its map
+over two, with the ``--speed-kmh`` values marked.
+"""
 
 from __future__ import annotations
 
@@ -34,7 +48,16 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help=f"speeds [km/h], each in [{SPEED_MIN_KMH:g}, {SPEED_MAX_KMH:g}] (default: 100 200)",
     )  # fmt: skip
     add_vehicle_arguments(p)
-    p.add_argument("--plot", type=Path, default=None, help="write a Campbell diagram (.png)")
+    p.add_argument(
+        "--vary", action="append", default=[], metavar="NAME=LO:HI:N|NAME=V1,V2,...",
+        help="critical speed over a grid of parameter values, SI units (repeatable; N values "
+        "from LO to HI, or the values listed), e.g. --vary conicity=0.05:0.4:8",
+    )  # fmt: skip
+    p.add_argument(
+        "--plot", type=Path, default=None,
+        help="write a Campbell diagram (.png); with --vary, the critical speed against one "
+        "parameter or its map over two",
+    )  # fmt: skip
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.set_defaults(run=run)
     return p
@@ -47,6 +70,24 @@ def _check_args(args) -> None:
         raise CliError(str(exc)) from None
     if args.plot is not None and args.plot.suffix.lower() != ".png":
         raise CliError(f"--plot must end in .png, got {args.plot.name!r}")
+    if args.plot is not None and len(args.vary) > 2:
+        raise CliError(f"--plot draws one or two --vary parameters, got {len(args.vary)}")
+
+
+def _vary_grid(items: list[str]) -> dict:
+    """The ``vary=`` grid of the ``--vary`` options (bad or repeated names: CliError)."""
+    from railjax.vary import parse_vary
+
+    grid = {}
+    for text in items:
+        try:
+            name, values = parse_vary(text)
+        except ConfigError as exc:
+            raise CliError(str(exc)) from None
+        if name in grid:
+            raise CliError(f"--vary {name} given twice")
+        grid[name] = values
+    return grid
 
 
 def _write_campbell(path: Path, params, speeds_kmh, crit) -> None:
@@ -103,6 +144,62 @@ def _print_text(result, crit) -> None:
         print(f"linear critical speed: none in {lo_kmh:g}-{hi_kmh:g} km/h (stable)")
 
 
+def _write_map(path: Path, cmap, speeds_kmh) -> None:
+    """The critical speed against one varied parameter, or its map over two, as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from railjax.plotting import plot_critical_speed_map
+
+    fig, ax = plt.subplots(figsize=(7, 5), layout="constrained")
+    plot_critical_speed_map(cmap, speed_kmh=speeds_kmh, ax=ax)
+    save_figure(fig, path)
+
+
+def _print_map(cmap, maps) -> None:
+    """The critical speed of each set, and how many sets are unstable at each speed."""
+    import numpy as np
+
+    print(cmap.table())
+    for mm in maps:
+        zeta = mm.damping_ratio.ravel()
+        i = int(np.argmin(zeta))
+        worst = ", ".join(f"{n}={v:g}" for n, v in mm.design.set_values(i).items())
+        print(
+            f"at {mm.speed_kmh:g} km/h: {int(np.sum(mm.max_real_part >= 0))} of "
+            f"{mm.design.n_sets} sets unstable; least damping ratio {zeta[i]:.4f} "
+            f"({mm.mode.ravel()[i]}, {mm.frequency_hz.ravel()[i]:.2f} Hz) at {worst}"
+        )
+
+
+def _run_vary(args, params, speeds_kmh) -> int:
+    """``railjax modes --vary ...``: the critical-speed map and the least-damped modes."""
+    from railjax import modes as M
+    from railjax.params import ParameterError
+    from railjax.vary import parameter_design, parameter_sets
+
+    grid = _vary_grid(args.vary)
+    try:
+        # Bad values are reported before any log line (the error is the only output).
+        n_sets = len(parameter_sets(params, parameter_design(grid)))
+        log(f"critical speed of {n_sets} parameter set(s)")
+        cmap = M.critical_speed_map(params, grid)
+        maps = [M.modes_map(params, grid, v) for v in speeds_kmh]
+    except (ConfigError, ParameterError) as exc:
+        raise CliError(str(exc)) from None
+    if args.plot is not None:
+        _write_map(args.plot, cmap, speeds_kmh)
+    if args.json:
+        per_set = [mm.records() for mm in maps]
+        extra = [{"least_damped": [r[i] for r in per_set]} for i in range(n_sets)]
+        print_json({"speed_kmh": speeds_kmh.tolist(), **cmap.to_dict(extra)})
+    else:
+        _print_map(cmap, maps)
+    return 0
+
+
 def run(args) -> int:
     """Execute ``railjax modes``; returns the exit status."""
     _check_args(args)
@@ -111,6 +208,8 @@ def run(args) -> int:
     from railjax import modes as M
 
     params = vehicle_params(args)
+    if args.vary:
+        return _run_vary(args, params, np.asarray(args.speed_kmh, dtype=float))
 
     speeds_kmh = np.asarray(args.speed_kmh, dtype=float)
     log(f"linearising at {len(speeds_kmh)} speed(s)")
