@@ -23,6 +23,7 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from railjax import conventions as cv
 from railjax.contact import WheelsetForces, wheelset_forces
@@ -42,8 +43,8 @@ which made them differ by ~1e-4 in a force. An incommensurate 0.31 mm offset kee
 evaluation off the nodes; the track is zero before its origin, so the offset changes no physics.
 """
 
-_I_Y_W = jnp.array(cv.I_Y_W)
-_I_YAW_W = jnp.array(cv.I_YAW_W)
+_I_Y_W = np.array(cv.I_Y_W)  # numpy: no JAX array (nor backend) at import
+_I_YAW_W = np.array(cv.I_YAW_W)
 
 
 @jax.tree_util.register_dataclass

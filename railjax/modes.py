@@ -70,7 +70,13 @@ from railjax.options import ModelOptions
 from railjax.params import UNITS, VehicleParams
 from railjax.track import Track
 from railjax.units import SPEED_MAX_KMH, SPEED_MIN_KMH, check_speeds_kmh, kmh_to_ms, ms_to_kmh
-from railjax.vary import ParameterDesign, parameter_design, parameter_sets, stack_sets
+from railjax.vary import (
+    ParameterDesign,
+    nest_by_design,
+    parameter_design,
+    parameter_sets,
+    stack_sets,
+)
 
 KALKER = ModelOptions(creep_law="kalker")
 """The default options of the linearisation: linear Kalker creep law."""
@@ -641,35 +647,6 @@ def _spectra_over_sets_jit(stacked, speeds, options):
     return jax.vmap(lambda m, v: _spectrum_si(m, v, options))(models, speeds)
 
 
-def _value_key(value: float) -> str:
-    """JSON key of a value: its shortest round-trip decimal, e.g. ``"25000"``, ``"0.1"``."""
-    return np.format_float_positional(float(value), trim="-")
-
-
-def _design_tree(design: ParameterDesign, records: Sequence[dict]):
-    """Per-set ``records`` (row-major) as the JSON form of :meth:`CriticalSpeedMap.to_dict`.
-
-    A grid nests one level per varied parameter, ``{name: {value key: ...}}``; a list of sets gives
-    a list of the records, each with its parameter values.
-    """
-    if not design.is_grid:
-        return [{**design.set_values(i), **r} for i, r in enumerate(records)]
-
-    def level(depth: int, offset: int, stride: int):
-        if depth == len(design.names):
-            return records[offset]
-        name = design.names[depth]
-        stride //= design.shape[depth]
-        return {
-            name: {
-                _value_key(v): level(depth + 1, offset + i * stride, stride)
-                for i, v in enumerate(design.axes[name])
-            }
-        }
-
-    return level(0, 0, design.n_sets)
-
-
 def _stacked_sets(params: VehicleParams, vary) -> tuple[ParameterDesign, VehicleParams]:
     """The design of ``vary`` and its validated sets as one ``(n_sets,)``-batched pytree."""
     design = parameter_design(vary)
@@ -754,7 +731,7 @@ class CriticalSpeedMap:
             "critical_search_kmh": [self.v_min_kmh, self.v_max_kmh],
             "tol_kmh": self.tol_kmh,
             "creep_law": self.options.creep_law,
-            "sets": _design_tree(self.design, recs),
+            "sets": nest_by_design(self.design, recs),
         }
 
     def table(self) -> str:
@@ -917,7 +894,7 @@ class ModesMap:
         return {
             "vary": self.design.settings(),
             "speed_kmh": self.speed_kmh,
-            "sets": _design_tree(self.design, self.records()),
+            "sets": nest_by_design(self.design, self.records()),
         }
 
 

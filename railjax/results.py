@@ -81,7 +81,7 @@ from railjax.engine import POINTS, STATUS_NAMES
 from railjax.params import UNITS, VehicleParams, to_dict
 from railjax.stats import finite_members, percentile_band
 from railjax.units import kmh_to_ms
-from railjax.vary import SET_DIM
+from railjax.vary import SET_DIM, nest_by_design
 
 N_PEAKS = 5
 """Peaks kept per spectrum."""
@@ -556,10 +556,11 @@ def summarise(result, *, segment_s: float = spectra.DEFAULT_SEGMENT_S) -> dict[s
     cannot be computed (every seed diverged) are ``None``.
 
     A sweep with varied parameters (``vary=``) adds ``"parameters": {name: value}`` [SI] to each
-    run, ``"vary"`` (the design: kind, dims, values, units) and ``"grid"``: one nesting level per
-    varied parameter, keyed by the parameter's name and then by its value (``%g``), down to
-    ``{"runs": [...]}`` of that set, e.g. ``grid["c_yc"]["15000"]["c_xc"]["25000"]["runs"]``; a
-    list design nests once, ``grid["set"]["0"] = {"parameters", "runs"}``.
+    run, ``"vary"`` (the design: kind, dims, values, units) and ``"grid"``
+    (:func:`railjax.vary.nest_by_design`): one nesting level per varied parameter, keyed by the
+    parameter's name and then by its value (shortest decimal), down to ``{"runs": [...]}`` of
+    that set, e.g. ``grid["c_yc"]["15000"]["c_xc"]["25000"]["runs"]``; a list design gives a
+    list of ``{name: value, ..., "runs": [...]}``.
 
     Returns:
         ``{"runs": [{"quality", "sigma_mm", "speed_kmh", "n_seeds", "points": {point: {"max":
@@ -590,7 +591,7 @@ def summarise(result, *, segment_s: float = spectra.DEFAULT_SEGMENT_S) -> dict[s
     out: dict[str, Any] = {"runs": runs}
     if design is not None:
         out["vary"] = design.settings()
-        out["grid"] = _nest(design, by_set)
+        out["grid"] = nest_by_design(design, [{"runs": runs} for runs in by_set])
     return out
 
 
@@ -626,21 +627,3 @@ def _run_summary(result, cell: tuple[int, ...], spectrum) -> dict[str, Any]:
         "n_flange_contact": int(np.sum(np.asarray(m.flange_contact, bool)[cell])),
         "n_failed": int(np.sum(diverged)),
     }
-
-
-def _nest(design, by_set: list[list[dict]]) -> dict[str, Any]:
-    """One nesting level per varied parameter (grid) or per set (list), runs at the leaves."""
-    if not design.is_grid:
-        return {
-            SET_DIM: {
-                str(k): {"parameters": design.set_values(k), "runs": runs}
-                for k, runs in enumerate(by_set)
-            }
-        }
-    root: dict[str, Any] = {}
-    for k, runs in enumerate(by_set):
-        node = root
-        for name, value in design.set_values(k).items():
-            node = node.setdefault(name, {}).setdefault(f"{value:g}", {})
-        node["runs"] = runs
-    return root

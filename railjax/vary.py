@@ -188,3 +188,38 @@ def parse_vary(text: str) -> tuple[str, np.ndarray]:
             f"--vary {name}: {spec!r} is not LO:HI:N (N >= 1) or V1,V2,... [{UNITS[name]}]"
         ) from None
     return name, _check_values(name, values)
+
+
+def value_key(value: float) -> str:
+    """JSON key of a value: its shortest round-trip decimal, e.g. ``"25000"``, ``"0.1"``."""
+    return np.format_float_positional(float(value), trim="-")
+
+
+def nest_by_design(design: ParameterDesign, leaves: Sequence[dict]):
+    """Per-set dicts (row-major) in the JSON form of a design.
+
+    A grid nests one level per varied parameter, ``{name: {value key: ...}}`` in the order of
+    the design, down to the set's dict; a list of sets gives a list of the dicts, each with its
+    parameter values added.
+
+    Example:
+        >>> d = parameter_design({"c_yc": [1e4, 2e4], "mu": [0.3]})
+        >>> nest_by_design(d, [{"k": 0}, {"k": 1}])
+        {'c_yc': {'10000': {'mu': {'0.3': {'k': 0}}}, '20000': {'mu': {'0.3': {'k': 1}}}}}
+    """
+    if not design.is_grid:
+        return [{**design.set_values(i), **leaf} for i, leaf in enumerate(leaves)]
+
+    def level(depth: int, offset: int, stride: int):
+        if depth == len(design.names):
+            return leaves[offset]
+        name = design.names[depth]
+        stride //= design.shape[depth]
+        return {
+            name: {
+                value_key(v): level(depth + 1, offset + i * stride, stride)
+                for i, v in enumerate(design.axes[name])
+            }
+        }
+
+    return level(0, 0, design.n_sets)

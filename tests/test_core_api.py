@@ -212,6 +212,22 @@ def test_import_changes_nothing_and_drivers_ask_for_float64():
     assert "railjax.configure()" in out.stdout
 
 
+def test_importing_every_module_leaves_the_device_count_to_configure():
+    # No module may create a JAX array at import: that would start JAX's backends, and the
+    # host-device count could no longer be set (sweeps would silently stay on one core).
+    code = (
+        "import pkgutil, importlib, warnings, railjax\n"
+        "for m in pkgutil.walk_packages(railjax.__path__, 'railjax.'):\n"
+        "    importlib.import_module(m.name)\n"
+        "with warnings.catch_warnings():\n"
+        "    warnings.simplefilter('error')\n"
+        "    print(railjax.configure(host_devices=2).devices)\n"
+    )
+    out = _python(code)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["2"]
+
+
 def test_configure_after_jax_started_warns_and_keeps_one_device():
     code = (
         "import warnings, jax, jax.numpy as jnp; jnp.ones(1).block_until_ready()\n"

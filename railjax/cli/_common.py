@@ -83,8 +83,8 @@ def add_vary_argument(parser: argparse.ArgumentParser) -> None:
         action="append",
         default=[],
         metavar="NAME=LO:HI:N|V1,V2,...",
-        help="vary a parameter over N linearly spaced values or a list, SI units (repeatable: "
-        "the full grid of all --vary), e.g. --vary c_yc=5e3:40e3:8",
+        help="vary a parameter over N values from LO to HI or the values listed, SI units "
+        "(repeatable: the full grid of all --vary), e.g. --vary conicity=0.05:0.4:8",
     )
 
 
@@ -98,7 +98,7 @@ def vary_grid(args: argparse.Namespace) -> dict | None:
         for text in args.vary:
             name, values = parse_vary(text)
             if name in grid:
-                raise ConfigError(f"--vary {name} is given twice")
+                raise ConfigError(f"--vary {name} given twice")
             grid[name] = values
     except ConfigError as exc:
         raise CliError(str(exc)) from None

@@ -21,10 +21,12 @@ from pathlib import Path
 
 from railjax.cli._common import (
     CliError,
+    add_vary_argument,
     add_vehicle_arguments,
     log,
     print_json,
     save_figure,
+    vary_grid,
     vehicle_params,
 )
 from railjax.errors import ConfigError
@@ -48,11 +50,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help=f"speeds [km/h], each in [{SPEED_MIN_KMH:g}, {SPEED_MAX_KMH:g}] (default: 100 200)",
     )  # fmt: skip
     add_vehicle_arguments(p)
-    p.add_argument(
-        "--vary", action="append", default=[], metavar="NAME=LO:HI:N|NAME=V1,V2,...",
-        help="critical speed over a grid of parameter values, SI units (repeatable; N values "
-        "from LO to HI, or the values listed), e.g. --vary conicity=0.05:0.4:8",
-    )  # fmt: skip
+    add_vary_argument(p)
     p.add_argument(
         "--plot", type=Path, default=None,
         help="write a Campbell diagram (.png); with --vary, the critical speed against one "
@@ -72,22 +70,6 @@ def _check_args(args) -> None:
         raise CliError(f"--plot must end in .png, got {args.plot.name!r}")
     if args.plot is not None and len(args.vary) > 2:
         raise CliError(f"--plot draws one or two --vary parameters, got {len(args.vary)}")
-
-
-def _vary_grid(items: list[str]) -> dict:
-    """The ``vary=`` grid of the ``--vary`` options (bad or repeated names: CliError)."""
-    from railjax.vary import parse_vary
-
-    grid = {}
-    for text in items:
-        try:
-            name, values = parse_vary(text)
-        except ConfigError as exc:
-            raise CliError(str(exc)) from None
-        if name in grid:
-            raise CliError(f"--vary {name} given twice")
-        grid[name] = values
-    return grid
 
 
 def _write_campbell(path: Path, params, speeds_kmh, crit) -> None:
@@ -180,7 +162,7 @@ def _run_vary(args, params, speeds_kmh) -> int:
     from railjax.params import ParameterError
     from railjax.vary import parameter_design, parameter_sets
 
-    grid = _vary_grid(args.vary)
+    grid = vary_grid(args)
     try:
         # Bad values are reported before any log line (the error is the only output).
         n_sets = len(parameter_sets(params, parameter_design(grid)))

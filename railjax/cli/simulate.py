@@ -8,8 +8,9 @@ flange contact and of failed (diverged) runs. ``--out`` writes the whole sweep a
 
 ``--vary NAME=LO:HI:N`` or ``--vary NAME=V1,V2,...`` (repeatable, SI) runs the full grid of the
 varied parameters in the same compiled sweep; ``--json`` then gains ``"vary"`` (the design) and
-``"grid"``, one nesting level per varied parameter keyed by name and value (``%g``) down to that
-set's ``"runs"``, and each run names its ``"parameters"``; ``--plot`` draws the comfort map.
+``"grid"``, one nesting level per varied parameter keyed by name and value (shortest decimal)
+down to that set's ``"runs"``, and each run names its ``"parameters"``; ``--plot`` draws the
+comfort map.
 """
 
 from __future__ import annotations
