@@ -39,7 +39,8 @@ def main(argv=None):
     ap.add_argument("--chunk-size", type=int, default=64)
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
-    railjax.configure(host_devices="all")  # before any JAX computation
+    # Before any JAX computation; RAILJAX_HOST_DEVICES=1 compares with one device.
+    railjax.configure(host_devices=os.environ.get("RAILJAX_HOST_DEVICES") or "all")
     params = railjax.load_preset()
     common = dict(
         speeds_kmh=[a.speed_kmh],

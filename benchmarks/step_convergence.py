@@ -12,6 +12,7 @@ instantaneous acceleration error relative to the range, and the wall time per ru
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import time
 
@@ -33,7 +34,8 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=1)
     a = ap.parse_args(argv)
 
-    railjax.configure(host_devices="all")  # before any JAX computation
+    # Before any JAX computation; RAILJAX_HOST_DEVICES=1 compares with one device.
+    railjax.configure(host_devices=os.environ.get("RAILJAX_HOST_DEVICES") or "all")
     params = railjax.load_preset()
     dist = a.lead_in_m + a.length_m
     track = sample_alignment(

@@ -37,7 +37,8 @@ def main(argv=None):
     ap.add_argument("--baseline-length-m", type=float, default=60.0)
     a = ap.parse_args(argv)
 
-    railjax.configure(host_devices="all")  # before any JAX computation
+    # Before any JAX computation; RAILJAX_HOST_DEVICES=1 compares with one device.
+    railjax.configure(host_devices=os.environ.get("RAILJAX_HOST_DEVICES") or "all")
     params = railjax.load_preset()
     cpu = platform.processor() or platform.machine()
     print(f"# throughput: {cpu}, {os.cpu_count()} cores, jax {jax.__version__} {jax.devices()}")

@@ -5,15 +5,14 @@ Every claim README makes about the core goes through public functions here: ``in
 Monte Carlo objective against finite differences is README's own snippet (``test_readme.py``).
 """
 
-import contextlib
 import subprocess
 import sys
 
 import jax
-import jax.monitoring
 import jax.numpy as jnp
 import numpy as np
 from scipy.linalg import expm
+from tracing import traces
 
 import railjax
 from railjax.dynamics import prepare
@@ -24,24 +23,6 @@ from railjax.plan import make_plan
 from railjax.reference import simulate_adaptive
 from railjax.track import Track, sample_alignment
 from railjax.units import kmh_to_ms
-
-_TRACE_EVENT = "/jax/core/compile/jaxpr_trace_duration"
-
-
-@contextlib.contextmanager
-def traces():
-    """Names of the functions JAX traces inside the block (public ``jax.monitoring`` events)."""
-    names: list[str] = []
-
-    def listener(event, duration, **kwargs):
-        if event == _TRACE_EVENT:
-            names.append(kwargs.get("fun_name", ""))
-
-    jax.monitoring.register_event_duration_secs_listener(listener)
-    try:
-        yield names
-    finally:
-        jax.monitoring.unregister_event_duration_listener(listener)
 
 
 def _track(seed, length_m, sigma=1.1e-3):

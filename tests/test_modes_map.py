@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
 
-import jax
-import jax.monitoring
 import numpy as np
 import pytest
+from tracing import traces
 
 import railjax
 from railjax import modes as M
@@ -19,24 +17,6 @@ from railjax.options import ModelOptions
 # Four sets in every map below (2 x 2 grid or a list of 4): one compiled program for the module.
 GRID = {"conicity": [0.1, 0.3], "c_xc": [10e3, 40e3]}
 TOL_KMH = 0.1  # the bisection's final bracket, as in find_critical_speed
-
-_TRACE_EVENT = "/jax/core/compile/jaxpr_trace_duration"
-
-
-@contextlib.contextmanager
-def traces():
-    """Names of the functions JAX traces inside the block (public ``jax.monitoring`` events)."""
-    names: list[str] = []
-
-    def listener(event, duration, **kwargs):
-        if event == _TRACE_EVENT:
-            names.append(kwargs.get("fun_name", ""))
-
-    jax.monitoring.register_event_duration_secs_listener(listener)
-    try:
-        yield names
-    finally:
-        jax.monitoring.unregister_event_duration_listener(listener)
 
 
 @pytest.fixture(scope="module")

@@ -1,12 +1,10 @@
 """Parameter sweeps: designs, a varied sweep against the loop of single sweeps, no retrace."""
 
-import contextlib
 import json
 
-import jax
-import jax.monitoring
 import numpy as np
 import pytest
+from tracing import traces
 
 import railjax
 from railjax.engine import RunConfig, TrackSpec, sweep
@@ -15,22 +13,6 @@ from railjax.vary import SET_DIM, parameter_design, parse_vary
 
 RUN = dict(config=RunConfig(length_m=22.0, lead_in_m=25.0), track=TrackSpec(taper_m=5.0), n_seeds=2)
 GRID = {"c_yc": [10e3, 20e3], "conicity": [0.15, 0.25]}
-
-
-@contextlib.contextmanager
-def traces():
-    """Names of the functions JAX traces inside the block (public ``jax.monitoring`` events)."""
-    names: list[str] = []
-
-    def listener(event, duration, **kwargs):
-        if event == "/jax/core/compile/jaxpr_trace_duration":
-            names.append(kwargs.get("fun_name", ""))
-
-    jax.monitoring.register_event_duration_secs_listener(listener)
-    try:
-        yield names
-    finally:
-        jax.monitoring.unregister_event_duration_listener(listener)
 
 
 @pytest.fixture(scope="module")
