@@ -37,6 +37,7 @@ def main(argv=None):
     ap.add_argument("--speed-kmh", type=float, default=200.0)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--chunk-size", type=int, default=64)
+    ap.add_argument("--creep-law", choices=["polach", "kalker"], default="polach")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
     # Before any JAX computation; RAILJAX_HOST_DEVICES=1 compares with one device.
@@ -44,7 +45,7 @@ def main(argv=None):
     params = railjax.load_preset()
     common = dict(
         speeds_kmh=[a.speed_kmh],
-        config=RunConfig(length_m=a.length_m),
+        config=RunConfig(length_m=a.length_m, options=railjax.ModelOptions(creep_law=a.creep_law)),
         chunk_size=a.chunk_size,
     )
     runs = {
@@ -69,6 +70,7 @@ def main(argv=None):
         "jax_version": jax.__version__,
         "members": a.sets * a.seeds,
         "length_m": a.length_m,
+        "creep_law": a.creep_law,
         "first_call_s": compile_s,
         "run_s": med,
         "ratio_grid_vs_seeds": med["grid"] / med["seeds"],

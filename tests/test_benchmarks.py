@@ -37,17 +37,29 @@ def test_step_convergence_script_runs(capsys):
 @pytest.mark.slow
 def test_gradient_memory_script_runs(capsys):
     _load("gradient_memory").main(
-        ["--seeds", "1", "--lengths-m", "5", "--params", "c_yc", "--modes", "reverse",
+        ["--seeds", "1", "--lengths-m", "5", "--params", "c_yc", "--modes", "jacfwd",
          "--repeats", "1", "--creep-law", "kalker", "--json"]
     )  # fmt: skip
     out = json.loads(capsys.readouterr().out)
-    assert out["rows"][0]["reverse"]["temp_bytes"] > 0
+    assert out["rows"][0]["jacfwd"]["temp_bytes"] > 0
 
 
 @pytest.mark.slow
 def test_parameter_sweep_script_runs(capsys):
     _load("parameter_sweep").main(
-        ["--sets", "2", "--seeds", "2", "--length-m", "2", "--repeats", "1", "--json"]
+        [
+            "--sets",
+            "2",
+            "--seeds",
+            "2",
+            "--length-m",
+            "2",
+            "--repeats",
+            "1",
+            "--creep-law",
+            "kalker",
+            "--json",
+        ]
     )
     out = json.loads(capsys.readouterr().out)
     assert out["members"] == 4 and out["ratio_grid_vs_seeds"] > 0

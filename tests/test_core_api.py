@@ -232,7 +232,8 @@ def test_sweep_on_one_device_of_several_cores_warns():
         "with warnings.catch_warnings(record=True) as w:\n"
         "    warnings.simplefilter('always')\n"
         "    sweep(railjax.load_preset(), speeds_kmh=[150.0], n_seeds=1,\n"
-        "          track=TrackSpec(taper_m=5.0), config=RunConfig(length_m=40.0, lead_in_m=10.0))\n"
+        "          track=TrackSpec(taper_m=5.0), config=RunConfig(length_m=40.0, lead_in_m=10.0,\n"
+        "          options=railjax.ModelOptions(creep_law='kalker', normal_load_passes=0)))\n"
         "print(os.cpu_count(), sum('railjax sweeps run on 1 of' in str(x.message) for x in w))\n"
     )
     out = _python(code)

@@ -95,9 +95,15 @@ def test_step_is_stable_for_the_most_demanding_set(params):
     # A heavier wheelset spin inertia lowers the stiff creep rate; a lighter one raises it: the
     # sweep must take the step the lightest needs at the lowest speed.
     light = 0.3 * float(params.bodies.J_yw)
+    cheap = RunConfig(
+        length_m=22.0,
+        lead_in_m=25.0,
+        options=railjax.ModelOptions(creep_law="kalker", normal_load_passes=0),
+    )  # the step does not depend on the law
+    run = {**RUN, "config": cheap}
     res = sweep(params, speeds_kmh=[120.0], vary={"J_yw": [float(params.bodies.J_yw), light]},
-                **RUN)  # fmt: skip
-    alone = sweep(railjax.with_values(params, J_yw=light), speeds_kmh=[120.0], **RUN)
+                **run)  # fmt: skip
+    alone = sweep(railjax.with_values(params, J_yw=light), speeds_kmh=[120.0], **run)
     assert res.plan.step_m == alone.plan.step_m < 0.05
     assert res.settings["step_m"] == res.plan.step_m
 
