@@ -99,6 +99,8 @@ def _config(config: RunConfig | None, overrides: dict, default: RunConfig) -> Ru
             f"unknown run setting(s) {', '.join(unknown)}; "
             f"RunConfig has {', '.join(sorted(fields))}"
         )
+    # The two save settings exclude each other: a rate given by keyword replaces the default
+    # spacing rather than clashing with it.
     if "save_rate_hz" in overrides and "save_spacing_m" not in overrides:
         overrides = {**overrides, "save_spacing_m": None}
     return dataclasses.replace(base, **overrides) if overrides else base
@@ -307,11 +309,6 @@ class SweepResult:
     def n_failed(self) -> np.ndarray:
         """(``*design.shape``, n_quality, n_speed) number of diverged members."""
         return np.sum(self.metrics.diverged, axis=-1)
-
-    @property
-    def lead_dims(self) -> tuple[str, ...]:
-        """Names of the leading axes of every array: design dims, quality, speed, seed."""
-        return (self.design.dims if self.design else ()) + ("quality", "speed", "seed")
 
 
 def _levels(qualities, vmax_kmh, sigmas_m) -> tuple[np.ndarray, tuple[str, ...]]:

@@ -24,7 +24,6 @@ not meaningful (and may be NaN).
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import jax
 import jax.numpy as jnp
@@ -277,8 +276,3 @@ def _finish_metrics(acc) -> Metrics:
         diverged=diverged,
         status=status.astype(jnp.int32),
     )
-
-
-def segment_count(plan: RunPlan) -> int:
-    """Number of checkpointed segments of a plan (reverse mode stores one carry each)."""
-    return math.ceil(plan.n_saves / plan.saves_per_segment)

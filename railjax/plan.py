@@ -27,8 +27,9 @@ import numbers
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from railjax.creep import creep_coefficients
+from railjax.creep import contact_patch, creep_coefficients
 from railjax.errors import ConfigError
 from railjax.options import ModelOptions
 from railjax.params import VehicleParams, validate_params
@@ -165,8 +166,6 @@ def stiff_rate_constant(params: VehicleParams) -> jax.Array:
     mode ``2 f11 r0^2 / J_yw``, the wheelset lateral ``2 f22 / m_w`` and yaw
     ``2 f11 e0^2 / J_zw`` creep 'dampings' times speed.
     """
-    from railjax.creep import contact_patch
-
     patch = contact_patch(params)
     f11, f22, _ = creep_coefficients(patch, patch.q0)
     b, c = params.bodies, params.contact
@@ -243,8 +242,6 @@ def check_stable(plan: RunPlan, params: VehicleParams, speeds_kmh) -> None:
 
 def check_track_covers(track, plan: RunPlan) -> None:
     """Raise :class:`ConfigError` unless ``track`` (or every track of a batch) covers the plan."""
-    import numpy as np
-
     have = float(np.min(np.asarray(track.dx))) * (track.values.shape[-1] - 1)
     if have + 1e-9 < plan.distance_m:
         raise ConfigError(
