@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from railjax import conventions as cv
-from railjax import resources
+from railjax import distributed, resources
 from railjax.dynamics import PreparedModel, prepare
 from railjax.errors import ConfigError
 from railjax.integrate import (
@@ -496,6 +496,7 @@ def sweep(
     chunk_size: int = 32,
     progress: bool = False,
     group_speeds: bool | None = None,
+    distribute: bool | None = None,
     **settings,
 ) -> SweepResult:
     """Monte Carlo sweep over [parameter sets x] track qualities x speeds x seeds, one program.
@@ -523,6 +524,11 @@ def sweep(
             with the lowest speed's step. Series must share their save grid across groups
             (otherwise one group runs). Each member's results do not depend on the grouping
             beyond the step it runs with (``result.plans``).
+        distribute: split the members over the processes of a distributed run
+            (:mod:`railjax.distributed`; every process calls ``sweep`` with the same arguments
+            and gets the whole result, bitwise that of one process with the same local device
+            count and ``chunk_size``): ``None`` whenever ``railjax.configure(distributed=...)``
+            joined several processes; ``False``: each process runs the whole sweep.
         **settings: :class:`RunConfig` fields replacing those of ``config`` (``length_m=...``).
 
     Returns:
@@ -542,8 +548,9 @@ def sweep(
     n_seeds, chunk_size = _count("n_seeds", n_seeds), _count("chunk_size", chunk_size)
     seed0, n_seeds = check_seeds(seed0, n_seeds)
     speeds = check_speeds_kmh(speeds_kmh)
-    if group_speeds not in (None, True, False):
-        raise ConfigError(f"group_speeds must be None, True or False, got {group_speeds!r}")
+    for name, flag in (("group_speeds", group_speeds), ("distribute", distribute)):
+        if flag not in (None, True, False):
+            raise ConfigError(f"{name} must be None, True or False, got {flag!r}")
     design = None if vary is None else parameter_design(vary)
     model, plan = _models_and_plan(params, design, config, speeds)
     track.validate(plan.track_length_m, config.lead_in_m)
@@ -573,13 +580,25 @@ def sweep(
     groups, plans = _grouped_plans(sets, config, speeds, plan, g_iv.size // len(speeds),
                                    group_speeds)  # fmt: skip
     n_dev = jax.local_device_count()
-    parts = []
+    work = []
     for group in groups:
         pick = np.isin(g_iv, group)
         members = [a[pick] for a in flat]
         chunk = -(-min(chunk_size, members[0].size) // n_dev) * n_dev
-        parts.append((pick, _run_chunks(plans[group[0]], track, model, members, chunk, progress)))
-    metrics, series = _scatter_members(parts, g_iv.size)
+        work.append((pick, plans[group[0]], members, chunk))
+
+    def run(k, members):  # members of group k, in its compiled chunks
+        _, plan_k, _, chunk = work[k]
+        return _run_chunks(plan_k, track, model, members, chunk, progress)
+
+    if distribute is None:
+        distribute = distributed.process_count() > 1
+    if distribute:  # each process runs whole chunks of its share; all gather the results
+        outs = distributed.run_shared([(m, c, p.n_steps) for _, p, m, c in work], run)
+    else:
+        outs = [run(k, w[2]) for k, w in enumerate(work)]
+    metrics, series = _scatter_members([(w[0], o) for w, o in zip(work, outs, strict=True)],
+                                       g_iv.size)  # fmt: skip
     metrics, series = jax.tree_util.tree_map(
         lambda a: a.reshape(lead + a.shape[1:]), (metrics, series)
     )

@@ -12,6 +12,9 @@ to make, with :func:`configure` (the CLI calls it for itself):
   only before its backends start (before the first computation); :func:`configure` warns, and
   does nothing, when it is too late. The environment variable ``RAILJAX_HOST_DEVICES``
   (``all`` or a count) is read by :func:`configure` when no count is passed.
+* **several processes** (``distributed=True``): :func:`jax.distributed.initialize` joins this
+  process to a run over several processes or hosts, also only before JAX's first computation
+  (:mod:`railjax.distributed`); sweeps then split their members by process.
 
 Example:
     >>> import railjax
@@ -45,6 +48,8 @@ class RuntimeInfo:
             memory is unknown), see :mod:`railjax.resources`.
         max_steps: integration steps allowed per member.
         max_total_steps: trajectory-steps allowed per job.
+        process_id: this process in a distributed run (0 alone).
+        processes: processes in the run (1 alone).
     """
 
     float64: bool
@@ -53,6 +58,8 @@ class RuntimeInfo:
     max_memory_gb: float | None = None
     max_steps: int | None = None
     max_total_steps: int | None = None
+    process_id: int = 0
+    processes: int = 1
 
 
 def _resolve_count(host_devices: int | str | None) -> int | None:
@@ -80,6 +87,7 @@ def configure(
     max_memory_gb: float | None = None,
     max_steps: int | None = None,
     max_total_steps: int | None = None,
+    distributed=None,
 ) -> RuntimeInfo:
     """Turn on float64 and, if asked, split the CPU into ``host_devices`` XLA devices.
 
@@ -93,6 +101,10 @@ def configure(
             allocate. Default (never set): half the physical memory.
         max_steps: integration steps allowed per member (default 1e9).
         max_total_steps: trajectory-steps (members x steps) allowed per job (default 1e13).
+        distributed: ``True`` (settings from the environment or the cluster scheduler) or a
+            :class:`railjax.distributed.ClusterSpec`: join a run over several processes or hosts
+            (:mod:`railjax.distributed`), before JAX's first computation; ``None``/``False``:
+            this process alone. Raises :class:`ConfigError` when it cannot join.
 
     The three limits hold for the process until changed again; ``None`` leaves one as it is
     (``railjax.resources.set_limits(max_memory_gb=None)`` restores the default), and
@@ -106,6 +118,7 @@ def configure(
     given = {"max_memory_gb": max_memory_gb, "max_steps": max_steps,
              "max_total_steps": max_total_steps}  # fmt: skip
     count = _resolve_count(host_devices)
+    cluster = _cluster(distributed)
     guard = resources.set_limits(**{k: v for k, v in given.items() if v is not None})
     if float64:
         jax.config.update("jax_enable_x64", True)
@@ -120,12 +133,34 @@ def configure(
                 RuntimeWarning,
                 stacklevel=2,
             )
+    process_id, processes = 0, 1
+    if cluster is not None:
+        from railjax import distributed as dist
+
+        process_id, processes = dist.initialize(cluster)
     return RuntimeInfo(
         float64=bool(jax.config.jax_enable_x64),
         devices=jax.local_device_count(),
         requested_devices=count,
         **guard,
+        process_id=process_id,
+        processes=processes,
     )
+
+
+def _cluster(distributed):
+    """The :class:`~railjax.distributed.ClusterSpec` asked for, or ``None`` (no import before)."""
+    if distributed is None or distributed is False:
+        return None
+    from railjax.distributed import ClusterSpec
+
+    if distributed is True:
+        return ClusterSpec()
+    if not isinstance(distributed, ClusterSpec):
+        raise ConfigError(
+            f"distributed must be True, False or a ClusterSpec, got {type(distributed).__name__}"
+        )
+    return distributed
 
 
 def require_float64() -> None:

@@ -12,7 +12,8 @@ import importlib
 import os
 import sys
 
-from railjax.cli._common import ArgumentParser, CliError, emit_error
+from railjax.cli._common import ArgumentParser, CliError, cluster_spec, emit_error
+from railjax.errors import ConfigError
 
 # Sub-command -> module exposing ``add_parser(subparsers)``; each parser sets ``run``.
 COMMANDS = {
@@ -50,8 +51,13 @@ def main(argv: list[str] | None = None) -> int:
     from railjax.runtime import configure
 
     # The CLI owns its process: float64, and one XLA CPU device per core unless
-    # RAILJAX_HOST_DEVICES says otherwise (sweeps split their batch over the devices).
-    configure(host_devices=os.environ.get("RAILJAX_HOST_DEVICES") or "all")
+    # RAILJAX_HOST_DEVICES says otherwise (sweeps split their batch over the devices); with
+    # --distributed it joins the other processes, which only works before any computation.
+    try:
+        configure(host_devices=os.environ.get("RAILJAX_HOST_DEVICES") or "all",
+                  distributed=cluster_spec(args))  # fmt: skip
+    except (CliError, ConfigError) as exc:
+        return emit_error(str(exc))
     from railjax.resources import limits
 
     try:

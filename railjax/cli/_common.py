@@ -183,3 +183,48 @@ def check_output_dir(option: str, path: Path | None) -> None:
         parent = parent.parent if str(parent.parent) else Path(".")
     if not _writable_dir(parent):
         raise CliError(f"cannot write in {option} {path}: {parent} is not a writable directory")
+
+
+def add_distributed_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--distributed`` and the three settings of a run over processes or hosts."""
+    g = parser.add_argument_group(
+        "distributed run",
+        "one sweep over several processes or hosts on JAX's runtime: start the same command in "
+        "every process; each runs its share of the members (whole chunks of 32), process 0 "
+        "prints and writes the result, the others print nothing and exit 0. Unset settings come "
+        "from JAX_COORDINATOR_ADDRESS, JAX_NUM_PROCESSES, JAX_PROCESS_ID or the scheduler "
+        "(SLURM, Open MPI)",
+    )
+    g.add_argument(
+        "--distributed", action="store_true",
+        help="join a distributed run (default: this process alone)",
+    )  # fmt: skip
+    g.add_argument(
+        "--coordinator", default=None, metavar="HOST:PORT",
+        help="process 0's host and a free port, the same in every process "
+        "(default: $JAX_COORDINATOR_ADDRESS or the scheduler's)",
+    )  # fmt: skip
+    g.add_argument(
+        "--num-processes", type=int, default=None, metavar="N",
+        help="processes in the run (default: $JAX_NUM_PROCESSES or the scheduler's)",
+    )  # fmt: skip
+    g.add_argument(
+        "--process-id", type=int, default=None, metavar="I",
+        help="this process, 0 .. N-1 (default: $JAX_PROCESS_ID or the scheduler's)",
+    )  # fmt: skip
+
+
+def cluster_spec(args: argparse.Namespace):
+    """The :class:`railjax.distributed.ClusterSpec` of ``--distributed``, or ``None``."""
+    given = {
+        "coordinator_address": getattr(args, "coordinator", None),
+        "num_processes": getattr(args, "num_processes", None),
+        "process_id": getattr(args, "process_id", None),
+    }
+    if not getattr(args, "distributed", False):
+        if any(v is not None for v in given.values()):
+            raise CliError("--coordinator, --num-processes and --process-id need --distributed")
+        return None
+    from railjax.distributed import ClusterSpec
+
+    return ClusterSpec(**given)

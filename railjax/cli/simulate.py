@@ -24,6 +24,10 @@ varied parameters in the same compiled sweep; ``--json`` then gains ``"vary"`` (
 ``"grid"``, one nesting level per varied parameter keyed by name and value (shortest decimal)
 down to that set's ``"runs"``, and each run names its ``"parameters"``; ``--plot`` draws the
 comfort map.
+
+``--distributed`` (with ``--coordinator``, ``--num-processes``, ``--process-id``, or their
+environment variables, or a scheduler JAX recognises) runs the one sweep over several processes
+or hosts (:mod:`railjax.distributed`): process 0 prints and writes, the others only compute.
 """
 
 from __future__ import annotations
@@ -35,6 +39,7 @@ from pathlib import Path
 
 from railjax.cli._common import (
     CliError,
+    add_distributed_arguments,
     add_memory_argument,
     add_vary_argument,
     add_vehicle_arguments,
@@ -116,6 +121,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "length (no spectral peaks, no --plot)",
     )  # fmt: skip
     add_memory_argument(p)
+    add_distributed_arguments(p)
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     p.set_defaults(run=run)
@@ -136,10 +142,13 @@ def _check_args(args) -> None:
             raise CliError(f"{name} must be a positive number, got {v:g}")
     if args.out is not None and args.out.suffix != ".nc":
         raise CliError(f"--out must end in .nc, got {args.out.name!r}")
-    check_output_file("--out", args.out)
     if args.plot is not None and args.no_series:
         raise CliError("--plot needs the time series: drop --no-series")
-    check_output_dir("--plot", args.plot)
+    from railjax.distributed import is_main
+
+    if is_main():  # the one process that writes (other hosts may not see its paths)
+        check_output_file("--out", args.out)
+        check_output_dir("--plot", args.plot)
 
 
 def _check_resources(plan, n_members: int) -> None:
@@ -152,6 +161,13 @@ def _check_resources(plan, n_members: int) -> None:
     n_dev = jax.local_device_count()
     chunk = -(-min(_CHUNK_SIZE, n_members) // n_dev) * n_dev
     check_run(plan, what="sweep", n_members=n_members, chunk=chunk, dx_m=TrackSpec().dx_m)
+
+
+def _processes() -> str:
+    from railjax.distributed import process_count
+
+    n = process_count()
+    return f", shared by {n} processes" if n > 1 else ""
 
 
 def _fmt(band: dict, scale: float = 1.0) -> str:
@@ -204,6 +220,7 @@ def _print_assessment(r: dict) -> None:
 def run(args) -> int:
     """Execute ``railjax simulate``; returns the exit status."""
     _check_args(args)
+    from railjax.distributed import is_main
     from railjax.engine import RunConfig, make_plan, sweep
     from railjax.params import ParameterError
     from railjax.plan import check_spectrum_length
@@ -236,10 +253,11 @@ def run(args) -> int:
         plan = min((make_plan(config, p, args.speed_kmh) for p in cars), key=lambda p: p.step_m)
         check_spectrum_length(plan, args.speed_kmh, name="--length-m")
         _check_resources(plan, len(cars) * n_levels * len(args.speed_kmh) * args.seeds)
-        log(
-            f"simulate: {sets}{n_levels} track level(s) x {len(args.speed_kmh)} speed x "
-            f"{args.seeds} seeds, {args.length_m:g} m each"
-        )
+        if is_main():
+            log(
+                f"simulate: {sets}{n_levels} track level(s) x {len(args.speed_kmh)} speed x "
+                f"{args.seeds} seeds, {args.length_m:g} m each{_processes()}"
+            )
         result = sweep(
             params,
             speeds_kmh=args.speed_kmh,
@@ -255,6 +273,8 @@ def run(args) -> int:
         )
     except (ConfigError, ParameterError, TrackError) as exc:
         raise CliError(str(exc)) from None
+    if not is_main():  # process 0 of a distributed run reports and writes, once
+        return 0
 
     from railjax.assessment import assess_sweep
 
