@@ -258,5 +258,7 @@ def _stdout_to_stderr():
         os.dup2(2, 1)
         yield
     finally:
+        with contextlib.suppress(OSError, ValueError):
+            sys.stdout.flush()  # what Python printed in the block goes the same way
         os.dup2(saved, 1)
         os.close(saved)
