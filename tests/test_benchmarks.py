@@ -1,8 +1,13 @@
 """Tiny runs of the benchmark scripts, so that they cannot rot (their numbers are not checked)."""
 
+import contextlib
 import importlib.util
+import io
 import json
 import math
+import os
+import shutil
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -121,3 +126,41 @@ def test_assessment_script_runs(capsys):
     )  # fmt: skip
     out = json.loads(capsys.readouterr().out)
     assert out["run_s"]["assess"] > 0 and out["memory"][0]["assess_temp_bytes"] > 0
+
+
+@pytest.mark.slow
+def test_scaling_script_runs(capsys, monkeypatch):
+    mod = _load("scaling")
+    workers = []
+
+    def worker(argv, env, **_):  # the per-device-count subprocess, run here (no new compile)
+        assert argv[1].endswith("scaling.py") and env["RAILJAX_HOST_DEVICES"] == "1"
+        workers.append(argv)
+        with contextlib.redirect_stdout(io.StringIO()) as out:
+            mod.main(argv[2:])
+        return subprocess.CompletedProcess(argv, 0, out.getvalue(), "")
+
+    monkeypatch.setattr(mod.subprocess, "run", worker)
+    mod.main(
+        ["--max-batch", "2", "--batch-base", "2", "--length-m", "50", "--lead-in-m", "30",
+         "--lengths-m", "50", "--length-batch", "2", "--devices", "1", "--device-batch", "2",
+         "--device-chunk", "2", "--repeats", "1", "--creep-law", "kalker", "--json"]
+    )  # fmt: skip
+    out = json.loads(capsys.readouterr().out)
+    assert len(workers) == 1 and "--devices-worker" in workers[0]
+    assert [r["members"] for r in out["batch"]] == [1, 2]
+    assert out["devices"][0]["members"] == 2 and out["devices"][0]["speedup"] == 1.0
+    assert out["length"][0]["steps"] > 0 and out["device"] and out["jax_version"]
+    for r in out["batch"] + out["devices"] + out["length"]:
+        assert math.isfinite(r["us_per_traj_step"]) and r["us_per_traj_step"] > 0
+
+
+def test_gpu_script_parses_and_refuses_without_a_gpu(tmp_path):
+    script = BENCH / "gpu.sh"
+    assert subprocess.run(["bash", "-n", str(script)], check=False).returncode == 0
+    if shutil.which("nvidia-smi"):
+        pytest.skip("a GPU machine: the script would install and run the benchmark")
+    env = {k: v for k, v in os.environ.items() if k not in ("ALLOW_CPU", "PYTHON")}
+    proc = subprocess.run(["bash", str(script), str(tmp_path)], capture_output=True, text=True,
+                          env=env, timeout=60, check=False)  # fmt: skip
+    assert proc.returncode == 1 and "no NVIDIA GPU" in proc.stderr
