@@ -105,3 +105,13 @@ def test_configure_refuses_other_values():
             ClusterSpec(coordinator_address="h:1").resolved()
         finally:
             del os.environ["JAX_PROCESS_ID"]
+
+
+def test_sweep_refuses_a_checkpoint_when_split(params, tmp_path):
+    # Every process would write the same checkpoint directory: refused before any work.
+    from railjax.engine import sweep
+
+    with pytest.raises(railjax.ConfigError, match="checkpoint does not combine"):
+        sweep(params, speeds_kmh=[200.0], n_seeds=2, distribute=True, checkpoint=tmp_path / "c")
+    with pytest.raises(railjax.ConfigError, match="distribute must be"):
+        sweep(params, speeds_kmh=[200.0], n_seeds=2, distribute="yes")

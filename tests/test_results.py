@@ -220,6 +220,41 @@ def test_atomic_write_keeps_previous_file(tmp_path, monkeypatch):
     assert [p.name for p in tmp_path.iterdir()] == ["out.nc"]
 
 
+def test_stale_temporaries_of_dead_writers_are_removed(tmp_path):
+    import subprocess
+    import sys
+
+    from railjax.safeio import temporary_name
+
+    ds = results.sweep_to_dataset(synthetic_sweep(with_series=False))
+    target = tmp_path / "out.nc"
+    dead_pid = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead_pid.wait()  # reaped: no process has this pid now
+    stale = temporary_name(target, dead_pid.pid)
+    stale.write_bytes(b"\x89HDF half a file of a killed writer")
+    other = tmp_path / ".other.nc.1.tmp"  # another target's: not ours to touch
+    other.write_bytes(b"")
+    results.save_dataset(ds, target)
+    assert not stale.exists() and other.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".other.nc.1.tmp", "out.nc"]
+
+
+def test_diverged_members_are_nan_in_the_dataset(tmp_path):
+    bad = (1, 0, 3)
+    res = synthetic_sweep(diverged_member=bad)
+    ds = results.load_dataset(
+        results.save_dataset(results.sweep_to_dataset(res), tmp_path / "d.nc")
+    )
+    assert int(ds.status.values[bad]) == 2 and bool(ds.diverged.values[bad])
+    for name in ("acc_max", "acc_rms", "u_max", "sum_y_max", "y_over_q_max", "q_min"):
+        a = ds[name].values
+        assert np.isnan(a[bad]).all(), name
+        ok = ~np.asarray(res.metrics.diverged)
+        np.testing.assert_array_equal(a[ok], np.asarray(getattr(res.metrics, name))[ok])
+        assert "NaN for diverged" in ds[name].attrs["comment"]
+    assert ds.flange_contact.dtype == bool and ds.status.dtype.kind == "i"
+
+
 def test_save_rejects_other_suffix(tmp_path):
     ds = results.sweep_to_dataset(synthetic_sweep(with_series=False))
     with pytest.raises(ValueError, match=".nc"):

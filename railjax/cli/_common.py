@@ -30,9 +30,12 @@ class ArgumentParser(argparse.ArgumentParser):
 def print_json(obj: Any) -> None:
     """Print exactly one strict JSON object on stdout (NaN/inf as null; :mod:`railjax.jsonio`)."""
     from railjax.jsonio import dumps
+    from railjax.safeio import critical
 
-    sys.stdout.write(dumps(obj) + "\n")
-    sys.stdout.flush()
+    text = dumps(obj) + "\n"
+    with critical():  # a signal now ends the process after the whole object, not inside it
+        sys.stdout.write(text)
+        sys.stdout.flush()
 
 
 def log(message: str) -> None:
@@ -86,8 +89,10 @@ def save_figure(fig, path) -> None:
     """Write a matplotlib figure (bad location: CliError) and close it; log the path."""
     import matplotlib.pyplot as plt
 
+    from railjax.safeio import write_figure
+
     try:
-        fig.savefig(path, dpi=120)
+        path = write_figure(fig, path, dpi=120)
     except OSError as exc:
         raise CliError(f"cannot write {path}: {exc.strerror or exc}") from None
     finally:
@@ -190,8 +195,9 @@ def add_distributed_arguments(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group(
         "distributed run",
         "one sweep over several processes or hosts on JAX's runtime: start the same command in "
-        "every process; each runs its share of the members (whole chunks of 32), process 0 "
-        "prints and writes the result, the others print nothing and exit 0. Unset settings come "
+        "every process; each runs its share of the members (whole chunks of --chunk-size), "
+        "process 0 prints and writes the result, the others print nothing and exit 0. Unset "
+        "settings come "
         "from JAX_COORDINATOR_ADDRESS, JAX_NUM_PROCESSES, JAX_PROCESS_ID or the scheduler "
         "(SLURM, Open MPI)",
     )
