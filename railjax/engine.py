@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from railjax import conventions as cv
-from railjax import jsonio, resources
+from railjax import distributed, jsonio, resources
 from railjax.dynamics import PreparedModel, prepare
 from railjax.errors import ConfigError
 from railjax.integrate import (
@@ -533,6 +533,7 @@ def sweep(
     group_speeds: bool | None = None,
     checkpoint: str | os.PathLike | None = None,
     keep_checkpoint: bool = False,
+    distribute: bool | None = None,
     **settings,
 ) -> SweepResult:
     """Monte Carlo sweep over [parameter sets x] track qualities x speeds x seeds, one program.
@@ -568,6 +569,12 @@ def sweep(
             :class:`railjax.checkpoint.CheckpointMismatch`. ``None``: no checkpoint.
         keep_checkpoint: leave the checkpoint in place when the sweep returns (delete it once
             the results are saved); by default it is deleted on return.
+        distribute: split the members over the processes of a distributed run
+            (:mod:`railjax.distributed`; every process calls ``sweep`` with the same arguments
+            and gets the whole result, bitwise that of one process with the same local device
+            count and ``chunk_size``): ``None`` whenever ``railjax.configure(distributed=...)``
+            joined several processes; ``False``: each process runs the whole sweep. Not with
+            a ``checkpoint`` (yet).
         **settings: :class:`RunConfig` fields replacing those of ``config`` (``length_m=...``).
 
     Returns:
@@ -587,8 +594,13 @@ def sweep(
     n_seeds, chunk_size = _count("n_seeds", n_seeds), _count("chunk_size", chunk_size)
     seed0, n_seeds = check_seeds(seed0, n_seeds)
     speeds = check_speeds_kmh(speeds_kmh)
-    if group_speeds not in (None, True, False):
-        raise ConfigError(f"group_speeds must be None, True or False, got {group_speeds!r}")
+    for name, flag in (("group_speeds", group_speeds), ("distribute", distribute)):
+        if flag not in (None, True, False):
+            raise ConfigError(f"{name} must be None, True or False, got {flag!r}")
+    if distribute is None:
+        distribute = distributed.process_count() > 1
+    if distribute and checkpoint is not None:  # every process would write the same directory
+        raise ConfigError("a checkpoint does not combine with a sweep split over processes yet")
     design = None if vary is None else parameter_design(vary)
     model, plan = _models_and_plan(params, design, config, speeds)
     track.validate(plan.track_length_m, config.lead_in_m)
@@ -646,12 +658,19 @@ def sweep(
             group_plans, chunks = group_plans[0], chunks[0]
         store = _open_checkpoint(checkpoint, model, group_plans, track, flat, chunks, settings,
                                  sum(n_chunks))  # fmt: skip
-    parts, first = [], 0
-    for (pick, run_plan, members, chunk), n in zip(runs, n_chunks, strict=True):
-        res = _run_chunks(run_plan, track, model, members, chunk, progress, store, first)
-        parts.append((pick, res))
-        first += n
-    metrics, series = _scatter_members(parts, g_iv.size)
+    firsts = np.cumsum([0, *n_chunks[:-1]])  # each group's first chunk in the checkpoint
+
+    def run(k, members):  # members of group k, in its compiled chunks
+        _, run_plan, _, chunk = runs[k]
+        return _run_chunks(run_plan, track, model, members, chunk, progress, store,
+                           int(firsts[k]))  # fmt: skip
+
+    if distribute:  # each process runs whole chunks of its share; all gather the results
+        outs = distributed.run_shared([(m, c, p.n_steps) for _, p, m, c in runs], run)
+    else:
+        outs = [run(k, r[2]) for k, r in enumerate(runs)]
+    metrics, series = _scatter_members([(r[0], o) for r, o in zip(runs, outs, strict=True)],
+                                       g_iv.size)  # fmt: skip
     metrics, series = jax.tree_util.tree_map(
         lambda a: a.reshape(lead + a.shape[1:]), (metrics, series)
     )
