@@ -88,8 +88,10 @@ __all__ = [
     "IdentifyProblem",
     "IdentifyResult",
     "Unknown",
+    "check_unknowns",
     "identification_problem",
     "identify",
+    "paper_cells",
 ]
 
 PAPER_HUNTING_HZ = 3.6
@@ -195,6 +197,10 @@ class IdentifyProblem:
         config: the run asked for (length, lead-in, creep law).
         sigma_m: QN2 D1 sigma before ``alignment_scale`` [m].
         log_sd: (12,) spread over the seeds of log of each Table 2 cell (the weights).
+        modes_options: model options of the linearisation (hunting line).
+        table2_target: (12,) the Table 2 values fitted [m/s^2], :data:`OBSERVABLES` order
+            (default: the paper's).
+        hunting_target_hz: the hunting line fitted [Hz] (default: the paper's 3.6 Hz).
     """
 
     params: VehicleParams
@@ -206,6 +212,8 @@ class IdentifyProblem:
     sigma_m: float
     log_sd: tuple[float, ...] | None = None
     modes_options: ModelOptions = ModelOptions()
+    table2_target: tuple[float, ...] = ()
+    hunting_target_hz: float = PAPER_HUNTING_HZ
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -243,7 +251,8 @@ class IdentifyProblem:
         lam = self.hunting_reference(z)
         args = (self.params, self.tunable.arrays(), jnp.asarray(z, jnp.float64),
                 jnp.asarray(self.seeds), jnp.float64(self.sigma_m), jnp.asarray(self.log_sd),
-                jnp.complex128(lam))  # fmt: skip
+                jnp.complex128(lam), jnp.asarray(self.table2_target or paper_cells()),
+                jnp.float64(self.hunting_target_hz))  # fmt: skip
         if jacobian:
             r, aux, jac = _residuals_and_jacobian_jit(self.static, *args)
             return np.asarray(r), _host(aux), np.asarray(jac)
@@ -283,7 +292,8 @@ def _cells(acc_max, acc_rms):
                             for i in range(len(SPEEDS_KMH))])  # fmt: skip
 
 
-def _paper_cells() -> np.ndarray:
+def paper_cells() -> np.ndarray:
+    """(12,) the paper's Table 2 [m/s^2] in :data:`OBSERVABLES` order."""
     return np.array([PAPER_TABLE2[f"{s:g}"][p][q] for s in SPEEDS_KMH for q in STATS
                      for p in POINTS])  # fmt: skip
 
@@ -292,19 +302,19 @@ def _median(x):
     return percentile(x, 50.0, smooth=True)
 
 
-def _residuals(static, params, arrays, z, seeds, sigma, log_sd, lam_ref):
+def _residuals(static, params, arrays, z, seeds, sigma, log_sd, lam_ref, target, f_target):
     """The residual vector of the module docstring, and what it is made of."""
     options = static[4]
     model, acc_max, acc_rms, u_max, diverged = _members_metrics(static, params, arrays, z,
                                                                 seeds, sigma)  # fmt: skip
     cells = _cells(acc_max, acc_rms)  # (12, S)
     med = _median(cells)
-    r_table = jnp.log(med / jnp.asarray(_paper_cells())) / log_sd
+    r_table = jnp.log(med / target) / log_sd
     # Hunting line: the eigenvalue nearest the host's pick (the same mode), its damped frequency.
     lam = jnp.linalg.eigvals(_modes.jacobian(model, SPEEDS_KMH[-1], options))
     k = jnp.argmin(jnp.abs(lam - lam_ref))
     f_h = jnp.abs(lam[k].imag) / (2.0 * jnp.pi)
-    r_hunt = jnp.log(f_h / PAPER_HUNTING_HZ) / HUNTING_LOG_SD
+    r_hunt = jnp.log(f_h / f_target) / HUNTING_LOG_SD
     u = _median(u_max[-1].T)  # (4,) per wheelset at 200 km/h
     r_u = jax.nn.softplus((jnp.max(u) - U_PENALTY_START_M) / U_PENALTY_SCALE_M)
     # Wheelsets 1, 2 in the front bogie, 3, 4 in the rear; 1 and 3 lead.
@@ -338,7 +348,8 @@ def _residuals_and_jacobian_jit(static, params, arrays, z, *rest):
 # --- building the problem ----------------------------------------------------------------------
 
 
-def _unknowns(names, bounds) -> tuple[tuple[str, ...], dict[str, tuple[float, float]]]:
+def check_unknowns(names, bounds=None) -> tuple[tuple[str, ...], dict[str, tuple[float, float]]]:
+    """Validated ``(names, {name: (lo, hi)})``: known names, no repeats, valid ranges [SI]."""
     names = tuple([names] if isinstance(names, str) else (names or DEFAULT_UNKNOWNS))
     known = set(parameter_names()) | set(TRACK_UNKNOWNS)
     bad = [n for n in names if n not in known]
@@ -429,7 +440,7 @@ def identification_problem(
     if n_seeds < 3:
         raise ConfigError(f"n_seeds must be at least 3 (a median and its spread), got {n_seeds}")
     seed0, _ = check_seeds(seed0, n_seeds)
-    names, box = _unknowns(unknowns, bounds)
+    names, box = check_unknowns(unknowns, bounds)
     config = RunConfig(length_m=length_m, lead_in_m=lead_in_m, options=options)
     track.validate(config.length_m + config.lead_in_m, config.lead_in_m)
     plans = _plans(params, config, box, names)
@@ -548,7 +559,8 @@ class IdentifyResult:
             "residuals_start": self.residuals_start.tolist(),
             "residuals": self.residuals.tolist(),
             "table2": {
-                "paper": _paper_cells().tolist(),
+                "paper": paper_cells().tolist(),
+                "target": list(self.problem.table2_target or paper_cells()),
                 "median_start": self.median_start.tolist(),
                 "median": self.median.tolist(),
                 "log_sd": list(self.problem.log_sd),
@@ -557,6 +569,7 @@ class IdentifyResult:
             },
             "hunting_hz": {
                 "paper": PAPER_HUNTING_HZ,
+                "target": self.problem.hunting_target_hz,
                 "start": self.hunting_hz_start,
                 "fit": self.hunting_hz,
             },  # fmt: skip
@@ -604,7 +617,9 @@ def identifiability(jacobian, names) -> dict:
     }
 
 
-def _lm(problem: IdentifyProblem, z0, *, iterations: int, progress: bool, tol: float = 1e-4):
+def _lm(
+    problem: IdentifyProblem, z0, *, iterations: int, progress: bool, tol: float = 1e-4, say=None
+):
     """Levenberg-Marquardt from ``z0``; returns ``(z, r, aux, J_z, history)``."""
     z = np.asarray(z0, dtype=float)
     r, aux, jac = problem.evaluate(z, jacobian=True)
@@ -638,6 +653,12 @@ def _lm(problem: IdentifyProblem, z0, *, iterations: int, progress: bool, tol: f
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix(loss=f"{loss:.4g}")
+            if say is not None:
+                values = ", ".join(f"{k} {v:.4g}" for k, v in problem.values(z + dz).items())
+                say(
+                    f"identify: iteration {it}: loss {loss:.4g} -> {loss_new:.4g} "
+                    f"({'accepted' if accepted else 'rejected'}; {values})"
+                )
             if not accepted:
                 break
             z = z + dz
@@ -714,7 +735,7 @@ def identify(
     z0 = problem.tunable.z0()
     r0, aux0 = problem.evaluate(z0)
     say(f"identify: start loss {float(r0 @ r0):.4g} with {', '.join(problem.names)}")
-    z, r, aux, jac, history = _lm(problem, z0, iterations=iterations, progress=progress)
+    z, r, aux, jac, history = _lm(problem, z0, iterations=iterations, progress=progress, say=log)
     say(f"identify: fit loss {float(r @ r):.4g} at band {track.lambda_min_m:g}-"
         f"{track.lambda_max_m:g} m")  # fmt: skip
     scores = [{"lambda_min_m": track.lambda_min_m, "lambda_max_m": track.lambda_max_m,
@@ -739,7 +760,9 @@ def identify(
             problem = best[1]
             spec = problem.track
             say(f"identify: refit at band {spec.lambda_min_m:g}-{spec.lambda_max_m:g} m")
-            z, r, aux, jac, more = _lm(problem, z, iterations=iterations, progress=progress)
+            z, r, aux, jac, more = _lm(
+                problem, z, iterations=iterations, progress=progress, say=log
+            )
             history += [{**h, "band_m": [spec.lambda_min_m, spec.lambda_max_m]} for h in more]
             scores.append({"lambda_min_m": spec.lambda_min_m, "lambda_max_m": spec.lambda_max_m,
                            "loss": float(r @ r), "refit": True})  # fmt: skip

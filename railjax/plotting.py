@@ -15,6 +15,7 @@
 * :func:`plot_alignment`: a track alignment and its Welch PSD against the ORE B176 target.
 * :func:`plot_campbell`: damped frequency and damping ratio of the linearised modes against speed.
 * :func:`plot_tuning`: a tuning run's objectives and parameters against the optimiser step.
+* :func:`plot_identification`: an identification's residual per observable before and after.
 
 matplotlib is imported inside each function (it is an analysis dependency, not a core one); every
 function takes ``ax=None`` (a new figure) or an Axes to draw on, and returns the Axes; the
@@ -657,3 +658,50 @@ def plot_tuning(report: dict, axes=None):
     ax_p.grid(alpha=0.3, which="both")
     ax_p.legend(fontsize="small")
     return ax_o.figure
+
+
+def plot_identification(report: dict, axes=None):
+    """An identification (:meth:`railjax.identify.IdentifyResult.to_dict`): residuals by observable.
+
+    Top: each residual (dimensionless, in units of its uncertainty; the Table 2 cells within the
+    +-1.645 lines have the paper's value inside the seeds' 5-95 % band) at the start and at the
+    fit. Bottom: each unknown's fitted value as a fraction of its log range (0: lower bound, 1:
+    upper bound), the start marked. Returns the figure.
+    """
+    if axes is None:
+        from matplotlib.figure import Figure
+
+        axes = Figure(figsize=(9, 7), layout="constrained").subplots(2, 1)
+    ax_r, ax_v = axes
+    names = report["observables"]
+    x = np.arange(len(names))
+    ax_r.bar(
+        x - 0.2, report["residuals_start"], 0.4, label=f"start (loss {report['loss_start']:.3g})"
+    )
+    ax_r.bar(x + 0.2, report["residuals"], 0.4, label=f"fit (loss {report['loss']:.3g})")
+    for y in (-1.645, 1.645):
+        ax_r.axhline(y, color="k", lw=0.6, ls=":")
+    ax_r.axhline(0.0, color="k", lw=0.6)
+    ax_r.set_xticks(x, [n.replace("table2/", "") for n in names], rotation=70, fontsize="x-small")
+    ax_r.set_ylabel("residual [1]")
+    ax_r.grid(alpha=0.3, axis="y")
+    ax_r.legend(fontsize="small")
+    unknowns = report["unknowns"]
+
+    def fraction(name, value):
+        lo, hi = report["bounds"][name]
+        return (math.log(value) - math.log(lo)) / (math.log(hi) - math.log(lo))
+
+    xu = np.arange(len(unknowns))
+    ax_v.plot(xu, [fraction(n, report["start"][n]) for n in unknowns], "s", label="start")
+    ax_v.plot(xu, [fraction(n, report["values"][n]) for n in unknowns], "o", label="fit")
+    for i, n in enumerate(unknowns):
+        lo, hi = report["bounds"][n]
+        ax_v.annotate(f"{report['values'][n]:.4g}\n[{lo:g}, {hi:g}]", (i, 1.02), ha="center",
+                      va="bottom", fontsize="x-small")  # fmt: skip
+    ax_v.set_xticks(xu, unknowns, fontsize="small")
+    ax_v.set_ylim(-0.05, 1.25)
+    ax_v.set_ylabel("position in log range")
+    ax_v.grid(alpha=0.3)
+    ax_v.legend(fontsize="small")
+    return ax_r.figure

@@ -10,6 +10,11 @@ NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
 EXPECTED = {
     "02_parameter_study.ipynb": ("lowest worst-point rms", "0 diverged"),
     "03_damper_tuning.ipynb": ("relative error", "held-out objective lowered", "fresh seeds"),
+    "04_identify_paper_parameters.ipynb": (
+        "Jacobian vs central differences",
+        "relative standard error of conicity",
+        "shipped identified preset",
+    ),
 }
 
 

@@ -22,6 +22,7 @@ COMMANDS = {
     "simulate": "railjax.cli.simulate",
     "paper": "railjax.cli.paper",
     "tune": "railjax.cli.tune",
+    "identify": "railjax.cli.identify",
 }
 
 

@@ -1,0 +1,203 @@
+"""``railjax identify``: fit the paper's unstated parameters to its published observables.
+
+Runs :func:`railjax.identify.identify`: the named unknowns (default: conicity, contact-angle
+parameter, wheel transverse radius, floor depth, alignment amplitude factor), each in its
+plausible range (``--bounds`` replaces one), fitted by Levenberg-Marquardt to the paper's Table 2,
+its 3.6 Hz hunting line and its |u| < 6 mm at 200 km/h, over QN2 realisations (``--seeds``); then
+the synthesised wavelength band on a small grid (``--band-grid``). ``--out`` writes the identified
+car as a preset file (the ``dumitriu2016-identified`` preset is one), ``--plot`` the residual per
+observable before and after. ``--json`` prints :meth:`railjax.identify.IdentifyResult.to_dict`:
+values, ranges and whether a bound was hit, residuals, the Table 2 medians, the Fisher
+information (standard errors, correlations, eigen-directions) and the iteration history.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+from railjax.cli._common import (
+    CliError,
+    add_memory_argument,
+    add_vehicle_arguments,
+    check_output_file,
+    log,
+    print_json,
+    save_figure,
+    vehicle_params,
+)
+from railjax.cli.tune import _bounds
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    """Register the ``identify`` sub-command."""
+    p = subparsers.add_parser(
+        "identify",
+        help="identify unstated parameters from the paper's Table 2, 3.6 Hz line and |u| < 6 mm",
+        description=(
+            "Fit unknown parameters, each within a plausible range, to the paper's published "
+            "observables (Table 2 medians over QN2 realisations, the 3.6 Hz hunting line at "
+            "200 km/h, max |u| below 6 mm, leading wheelsets above trailing, centre below the "
+            "bogie points) by Levenberg-Marquardt on forward-mode Jacobians, and report the "
+            "Fisher information at the fit."
+        ),
+    )
+    p.add_argument(
+        "--params", nargs="+", default=None, metavar="NAME",
+        help="unknowns to fit (default: conicity eps_gamma wheel_transverse_radius h_floor "
+        "alignment_scale; also roll_coeff, mu, or any parameter with --bounds)",
+    )  # fmt: skip
+    p.add_argument(
+        "--bounds", action="append", default=[], metavar="NAME=LO:HI",
+        help="range of an unknown, SI units (repeatable), replacing its default range",
+    )  # fmt: skip
+    p.add_argument(
+        "--seeds", type=int, default=8, help="QN2 realisations per speed (default: %(default)s)"
+    )
+    p.add_argument("--seed0", type=int, default=0, help="first seed (default: %(default)s)")
+    p.add_argument(
+        "--length-m", type=float, default=1000.0,
+        help="evaluated length per run [m] (default: 1000, as railjax paper)",
+    )  # fmt: skip
+    p.add_argument(
+        "--lead-in-m", type=float, default=100.0,
+        help="run-in before the evaluated stretch [m] (default: 100)",
+    )  # fmt: skip
+    p.add_argument(
+        "--iterations", type=int, default=15,
+        help="Levenberg-Marquardt iterations per fit, at most (default: %(default)s)",
+    )  # fmt: skip
+    p.add_argument(
+        "--band-grid", default="1,2,3:25,60,120", metavar="LMIN,...:LMAX,...",
+        help="synthesised wavelength bands [m] scored after the fit, the best refitted; "
+        "'none' for the 1-120 m band only (default: %(default)s)",
+    )  # fmt: skip
+    p.add_argument(
+        "--creep-law", choices=("polach", "kalker"), default="polach",
+        help="creep law of the runs and of the linearisation (default: polach)",
+    )  # fmt: skip
+    add_vehicle_arguments(p)
+    p.add_argument(
+        "--out", type=Path, default=None, metavar="FILE.json",
+        help="write the identified car as a preset file for --preset (default: not written)",
+    )  # fmt: skip
+    p.add_argument(
+        "--plot", type=Path, default=None, metavar="FILE.png",
+        help="write the residual per observable before/after the fit (default: none)",
+    )  # fmt: skip
+    add_memory_argument(p)
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    p.set_defaults(run=run)
+    return p
+
+
+def _band_grid(text: str):
+    if text.strip().lower() == "none":
+        return None
+    lmin, sep, lmax = text.partition(":")
+    try:
+        if not sep:
+            raise ValueError
+        grid = tuple(tuple(float(x) for x in part.split(",") if x.strip()) for part in (lmin, lmax))
+    except ValueError:
+        raise CliError(f"--band-grid expects LMIN,...:LMAX,... or none, got {text!r}") from None
+    if not all(grid) or not all(math.isfinite(x) and x > 0 for part in grid for x in part):
+        raise CliError(f"--band-grid values must be positive wavelengths [m], got {text!r}")
+    return grid
+
+
+def _check_args(args) -> None:
+    for opt, path, suffix in (("--out", args.out, ".json"), ("--plot", args.plot, ".png")):
+        if path is None:
+            continue
+        if path.suffix != suffix:
+            raise CliError(f"{opt} must end in {suffix}, got {path.name!r}")
+        check_output_file(opt, path)
+    if args.iterations < 1:
+        raise CliError(f"--iterations must be at least 1, got {args.iterations}")
+    for name, v in (("--length-m", args.length_m), ("--lead-in-m", args.lead_in_m)):
+        if not (math.isfinite(v) and v > 0):
+            raise CliError(f"{name} must be a positive number, got {v:g}")
+
+
+def run(args) -> int:
+    """Execute ``railjax identify``; returns the exit status."""
+    from railjax.errors import ConfigError
+    from railjax.identify import check_unknowns, identify
+    from railjax.options import ModelOptions
+    from railjax.params import ParameterError
+    from railjax.track import TrackError
+    from railjax.validate import check_seeds
+
+    _check_args(args)
+    grid = _band_grid(args.band_grid)
+    options = ModelOptions(creep_law=args.creep_law)
+    try:
+        params = vehicle_params(args)
+        check_unknowns(args.params, _bounds(args.bounds))  # before the log line
+        if args.seeds >= 1:
+            check_seeds(args.seed0, args.seeds, seed_name="--seed0", count_name="--seeds")
+        settings = dict(bounds=_bounds(args.bounds), n_seeds=args.seeds, seed0=args.seed0,
+                        length_m=args.length_m, lead_in_m=args.lead_in_m,
+                        options=options)  # fmt: skip
+        if grid is not None:  # every band of the grid must be a valid synthesis before any run
+            from railjax.plan import TrackSpec
+
+            for lmin in grid[0]:
+                for lmax in grid[1]:
+                    TrackSpec(lambda_min_m=lmin, lambda_max_m=lmax).validate(
+                        args.length_m + args.lead_in_m, args.lead_in_m
+                    )
+        log(
+            f"identify: {', '.join(args.params or ['(default unknowns)'])} on {args.seeds} QN2 "
+            f"seeds x 100/200 km/h x {args.length_m:g} m, {args.creep_law} creep"
+        )
+        result = identify(params, args.params, band_grid=grid, iterations=args.iterations,
+                          progress=not args.no_progress and sys.stderr.isatty(), log=log,
+                          **settings)  # fmt: skip
+    except (ConfigError, ParameterError, TrackError) as exc:
+        raise CliError(str(exc)) from None
+    except FloatingPointError as exc:
+        raise CliError(f"identification stopped: {exc}") from None
+    report = result.to_dict()
+    if args.plot is not None:  # the figure first: one that fails leaves no preset behind
+        from railjax.plotting import plot_identification
+
+        save_figure(plot_identification(report), args.plot)
+    if args.out is not None:
+        try:
+            result.save_preset(args.out)
+        except OSError as exc:
+            raise CliError(f"cannot write {args.out}: {exc.strerror or exc}") from None
+        log(f"wrote {args.out}")
+    if args.json:
+        print_json(report)
+    else:
+        _print_report(report)
+    return 0
+
+
+def _print_report(report: dict) -> None:
+    from railjax.params import UNITS
+
+    bound = report["at_bound"]
+    info = report["information"]
+    print(f"loss {report['loss_start']:.4g} -> {report['loss']:.4g}; band "
+          f"{report['band_m'][0]:g}-{report['band_m'][1]:g} m")  # fmt: skip
+    for i, n in enumerate(report["unknowns"]):
+        lo, hi = report["bounds"][n]
+        flag = f"  AT THE {bound[n].upper()} BOUND" if n in bound else ""
+        print(f"  {n:<24} {report['start'][n]:.4g} -> {report['values'][n]:.4g} "
+              f"{UNITS.get(n, '1')} (range {lo:g}-{hi:g}; +-{100 * info['relative_sd'][i]:.1f} %)"
+              f"{flag}")  # fmt: skip
+    t = report["table2"]
+    print(f"Table 2 values inside the seeds' 5-95 % band: {t['inside_band_start']} -> "
+          f"{t['inside_band']} of 12")  # fmt: skip
+    h = report["hunting_hz"]
+    print(f"hunting line {h['start']:.3f} -> {h['fit']:.3f} Hz (paper {h['paper']:g})")
+    u = report["u_max_200_m"]
+    start, fit = (" ".join(f"{1e3 * x:.2f}" for x in u[k]) for k in ("start", "fit"))
+    print(f"max |u| at 200 km/h [mm]: {start} -> {fit} (paper: below 6)")
