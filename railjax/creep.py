@@ -26,7 +26,10 @@ Numerics: every norm that can vanish is a safe norm ``sqrt(x^2 + eta^2)`` with
 ``eta = _ETA = 1e-12`` (a creepage far below any physical one, ~1e-7 at the quietest running), so
 values *and* gradients are finite at exactly zero creepage. The one kink of Polach's method (the
 spin-corrected lateral creepage rule, step 1) is rounded over ``_ETA_RULE`` (see
-:func:`spin_corrected_lateral_creepage`).
+:func:`spin_corrected_lateral_creepage`). Polach's ``C_jj`` depends on the direction of
+``(xi_x, xi_y)`` and has no limit at ``xi_x = xi_y = 0`` (the centred wheelset, where the static
+spin still makes ``xi_C > 0``): there the law's JVP gives each creep slope its one-sided limit
+along its own creepage (see :func:`_translational`); values are those of the printed law.
 
 References:
     O. Polach, "A fast wheel-rail forces calculation computer code", Vehicle System Dynamics
@@ -43,6 +46,7 @@ from __future__ import annotations
 
 import abc
 import dataclasses
+import functools
 import math
 from typing import Any, final
 
@@ -442,6 +446,61 @@ def spin_corrected_lateral_creepage(xi_y, spin, a):
     return _smooth_max(xi_y * xi_y, shifted * shifted, _ETA_RULE)
 
 
+def _translational_impl(gpiab, c11, c22, n_mu, k_a, k_s, xi_x, xi_y, xi_c, *, directional):
+    """Polach steps 2-5 for the translational forces: ``(Tx, F xi_y / xi_C)`` [N].
+
+    ``gpiab = G pi a b`` [N]; ``n_mu = N mu`` [N]; the other arguments as in
+    :meth:`Polach.forces`. ``directional=False`` is the law as printed, with the safe norm's
+    isotropic mean ``sqrt((c11^2 + c22^2)/2)`` for ``C_jj`` at ``xi = 0``; ``directional=True``
+    gives each force, at ``xi = 0`` exactly, the limit of ``C_jj`` along its own creepage
+    (``c11`` for ``Tx``, ``c22`` for ``Ty``). The two agree everywhere in value (at ``xi = 0``
+    both forces carry a zero creepage factor) and differ in their tangent at ``xi = 0`` only.
+    """
+    xi2 = xi_x * xi_x + xi_y * xi_y + _ETA * _ETA
+    c_mean2 = 0.5 * (c11**2 + c22**2)
+    c_jj = jnp.sqrt((c11**2 * xi_x * xi_x + c22**2 * xi_y * xi_y + c_mean2 * _ETA * _ETA) / xi2)
+
+    def magnitude(c):
+        # Steps 3-4: eps = G pi a b C_jj xi_C / (4 N mu), F = (2 N mu / pi) [...].
+        eps = gpiab * c * xi_c / (4.0 * n_mu)
+        ka_eps = k_a * eps
+        return (2.0 * n_mu / jnp.pi) * (ka_eps / (1.0 + ka_eps**2) + jnp.arctan(k_s * eps))
+
+    if directional:
+        at_zero = xi_x * xi_x + xi_y * xi_y == 0.0
+        force_x = magnitude(jnp.where(at_zero, c11, c_jj))
+        force_y = magnitude(jnp.where(at_zero, c22, c_jj))
+    else:
+        force_x = force_y = magnitude(c_jj)
+    return -force_x * xi_x / xi_c, force_y * xi_y / xi_c
+
+
+@jax.custom_jvp
+def _translational(gpiab, c11, c22, n_mu, k_a, k_s, xi_x, xi_y, xi_c):
+    """:func:`_translational_impl` as printed, with the directional tangent at ``xi = 0``.
+
+    ``C_jj = sqrt((c11 xi_x/xi)^2 + (c22 xi_y/xi)^2)`` (spec §4 step 2) depends on the
+    direction of ``(xi_x, xi_y)`` only, so it has no limit at ``xi = 0``, where the safe norm
+    sets it to the mean of c11 and c22. Each translational force is its creepage component
+    times ``F / xi_C``, so at ``xi = 0`` its derivative along that component is the *value*
+    ``F / xi_C`` there: with the mean, ``jax.jvp`` would give ``dTx/dxi_x`` about 7 % too small
+    and ``dTy/dxi_y`` about 9 % too large on the reference car (a/b = 0.64). The rule returns
+    instead the one-sided limits of the difference quotients along each creepage (``C_jj = c11``
+    along ``xi_x``, ``c22`` along ``xi_y``): at zero spin they are Kalker's ``-f11``, ``-f22``
+    (spec §4 step 6), and with the cone's static spin (``xi_C = |psi a| > 0`` at ``xi = 0``,
+    spec §4 step 7) the saturated slopes ``-F(c11) / xi_C``, ``-F(c22) / xi_C``. Everywhere
+    else the tangent is the ordinary one. The primal is the printed law, op for op, so values
+    (and the cost of undifferentiated runs) are unchanged; a differentiated run evaluates the
+    force magnitude twice.
+    """
+    return _translational_impl(gpiab, c11, c22, n_mu, k_a, k_s, xi_x, xi_y, xi_c, directional=False)
+
+
+@_translational.defjvp
+def _translational_jvp(primals, tangents):
+    return jax.jvp(functools.partial(_translational_impl, directional=True), primals, tangents)
+
+
 @final
 @_stateless
 class Polach(AbstractCreepLaw):
@@ -453,7 +512,10 @@ class Polach(AbstractCreepLaw):
     2. ``xi_C = |(xi_x, xi_yC)|``, ``xi = |(xi_x, xi_y)|``,
        ``C_jj = sqrt((c11 xi_x/xi)^2 + (c22 xi_y/xi)^2)``; at ``xi -> 0`` (pure spin) the
        direction is undefined and the safe norms give the isotropic mean
-       ``sqrt((c11^2 + c22^2)/2)`` (it multiplies a zero translational force there).
+       ``sqrt((c11^2 + c22^2)/2)`` (it multiplies a zero translational force there). The
+       tangent there is not that of the mean but the one-sided directional limit (``c11``
+       along ``xi_x``, ``c22`` along ``xi_y``; a custom JVP, see :func:`_translational`), so
+       linearisations at the centred point (:mod:`railjax.modes`) match finite differences.
     3. ``eps = G pi a b C_jj xi_C / (4 N mu)``.
     4. ``F = (2 N mu / pi) [k_A eps / (1 + (k_A eps)^2) + atan(k_S eps)]``.
     5. ``Tx = -F xi_x / xi_C``, ``Ty = -(F xi_y / xi_C + F_yS)``, with
@@ -487,26 +549,31 @@ class Polach(AbstractCreepLaw):
         xi_yc2 = spin_corrected_lateral_creepage(xi_y, spin, a)
         xi_c = jnp.sqrt(xi_x * xi_x + xi_yc2 + _ETA * _ETA)
         abs_xi_yc = jnp.sqrt(xi_yc2 + _ETA * _ETA)
-        xi2 = xi_x * xi_x + xi_y * xi_y + _ETA * _ETA
-        c_mean2 = 0.5 * (patch.c11**2 + patch.c22**2)
-        c_jj = jnp.sqrt(
-            (patch.c11**2 * xi_x * xi_x + patch.c22**2 * xi_y * xi_y + c_mean2 * _ETA * _ETA) / xi2
-        )
         # Polach 2005 falling friction.
         slip_velocity = xi_c * speed
         mu = c.mu * ((1.0 - c.polach_A) * jnp.exp(-c.polach_B * slip_velocity) + c.polach_A)
         n_mu = load * mu
-        # Steps 3-4: translational creep force magnitude.
-        eps = g * jnp.pi * a * b * c_jj * xi_c / (4.0 * n_mu)
-        ka_eps = c.polach_kA * eps
-        force = (2.0 * n_mu / jnp.pi) * (ka_eps / (1.0 + ka_eps**2) + jnp.arctan(c.polach_kS * eps))
+        # Steps 2-5, translational part: C_jj, eps, F and (Tx, F xi_y / xi_C), with the
+        # directional tangent at xi = 0 (see _translational).
+        tx, ty_translational = _translational(
+            *jnp.broadcast_arrays(
+                g * jnp.pi * a * b,
+                patch.c11,
+                patch.c22,
+                n_mu,
+                c.polach_kA,
+                c.polach_kS,
+                xi_x,
+                xi_y,
+                xi_c,
+            )
+        )
         # Step 5: spin part.
         shape = 1.0 + 6.3 * (1.0 - jnp.exp(-patch.a0 / patch.b0))
         eps_m = (8.0 / 3.0) * g * b * sqrt_ab * patch.c23 * abs_xi_yc / (n_mu * shape)
         k_m = -(2.0 / 3.0) * eps_m / (1.0 + eps_m**2) ** 2
         f_ys = -(9.0 / 16.0) * a * n_mu * k_m * shape * spin / xi_c
-        tx = -force * xi_x / xi_c
-        ty = -(force * xi_y / xi_c + f_ys)
+        ty = -(ty_translational + f_ys)
         return tx, ty
 
 

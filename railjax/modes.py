@@ -10,9 +10,20 @@ zero creepage is the classical linear wheel/rail model. The Polach law is *not* 
 centred point: the cone's spin ``psi = -+ sin(gamma0) / r0`` gives a spin-corrected creepage
 ``xi_yC = psi * a != 0`` at ``xi_y = 0`` (spec `contact.md` §4.7), so its tangent has a reduced
 creep slope. Passing ``creep_law="polach"`` is allowed and gives that tangent, which is a different
-(less standard) linear model; say so when you report it. At the centred point the creep forces
-vanish, so the normal-load iteration does not enter ``A``, and the flange dead band (clearance
-``sigma / 2``) has zero slope: ``A`` is the tread-contact model.
+(less standard) linear model; say so when you report it. The centred point has ``xi_x = xi_y = 0``
+exactly, where Polach's ``C_jj`` (spec §4 step 2) has no limit: the law's custom JVP
+(:class:`railjax.creep.Polach`) gives each creep slope its one-sided directional limit
+(``c11`` longitudinal, ``c22`` lateral), so ``A`` equals the central differences of the vector
+field. (With the mean ``C_jj`` of the safe norm for both slopes, the Polach hunting mode of the
+reference car at 200 km/h would read zeta 0.107 instead of 0.072; Kalker gives 0.070.)
+
+The creep forces do not vanish at the centred point: the static spin gives each wheel a lateral
+creep force ``Ty = +- f23 sin(gamma0) / r0`` (Kalker; Polach's spin term is close), +-2.2 kN per
+wheel on the reference car, equal and opposite on the two wheels of a wheelset. So the
+normal-load iteration (the load transfer by ``Ty`` and the load dependence of the creep
+coefficients) does enter ``A``: with ``normal_load_passes=0`` instead of 2 the hunting damping
+ratio at 200 km/h is 0.069 instead of 0.070 (Kalker). The flange dead band (clearance
+``sigma / 2``) has zero slope there: ``A`` is the tread-contact model.
 
 Symbols and units:
 

@@ -334,15 +334,13 @@ def test_finite_values_and_gradients_at_zero_creepage(params, patch, law):
     f11, f22, f23 = creep_coefficients(patch, patch.q0)
     # Spin slope is Kalker's (spec §4 step 6). Measured 0 for both laws: a few ulp allowed.
     assert float(jac[1, 2]) == pytest.approx(-float(f23), rel=1e-15)
-    if isinstance(law, LinearKalker):
-        np.testing.assert_allclose(jac[0, 0], -f11, rtol=1e-15)  # linear law; measured 0
-        np.testing.assert_allclose(jac[1, 1], -f22, rtol=1e-15)
-    else:
-        # At exactly zero the creepage direction is undefined: Polach's C_jj is regularised to
-        # the isotropic mean of c11, c22 (stated choice), between f11 and f22.
-        assert -float(f11) < float(jac[0, 0]) < -float(f22)
-        # Same C_jj for both directions: measured 0, a few ulp allowed.
-        assert float(jac[1, 1]) == pytest.approx(float(jac[0, 0]), rel=1e-15)
+    # Linear Kalker: the law itself. Polach: at exactly zero the creepage direction, hence
+    # C_jj, is undefined; the law's JVP takes the one-sided limit along each creepage (C_jj =
+    # c11 along xi_x, c22 along xi_y), which is Kalker's slope (spec §4 step 6), not the
+    # isotropic mean of c11, c22 the safe norm gives the value. Measured 0 (Kalker) and 2e-16
+    # (Polach: F / xi_C at xi_C = eta, with the eps^2 of the saturation ~1e-30).
+    np.testing.assert_allclose(jac[0, 0], -f11, rtol=1e-15)
+    np.testing.assert_allclose(jac[1, 1], -f22, rtol=1e-15)
 
 
 def test_polach_gradients_check(params, patch):
