@@ -337,8 +337,8 @@ def test_finite_values_and_gradients_at_zero_creepage(params, patch, law):
     # Linear Kalker: the law itself. Polach: at exactly zero the creepage direction, hence
     # C_jj, is undefined; the law's JVP takes the one-sided limit along each creepage (C_jj =
     # c11 along xi_x, c22 along xi_y), which is Kalker's slope (spec §4 step 6), not the
-    # isotropic mean of c11, c22 the safe norm gives the value. Measured 0 (Kalker) and 2e-16
-    # (Polach: F / xi_C at xi_C = eta, with the eps^2 of the saturation ~1e-30).
+    # isotropic mean of c11, c22 the safe norm gives the value. Measured 0 for both (Polach:
+    # F / xi_C at xi_C = eta, where the saturation's eps^2 is ~1e-30).
     np.testing.assert_allclose(jac[0, 0], -f11, rtol=1e-15)
     np.testing.assert_allclose(jac[1, 1], -f22, rtol=1e-15)
 

@@ -145,9 +145,9 @@ def _vector_field_jacobians(params, options, speed_kmh):
 @pytest.mark.parametrize("options", [POLACH, KALKER], ids=["polach", "kalker"])
 def test_jacobian_equals_central_differences_of_the_vector_field(params, options):
     a, fd = _vector_field_jacobians(params, options, 200.0)
-    # Per column, relative to the column's largest entry. Measured 9.3e-8 (Polach) and
-    # similar (Kalker): truncation and round-off of the differences. The mean C_jj at xi = 0
-    # gave 8.2e-2 (Polach).
+    # Per column, relative to the column's largest entry. Measured 9.3e-8 (Polach, the law's
+    # curvature over the step) and 1.3e-10 (Kalker, round-off). The mean C_jj at xi = 0 gave
+    # 8.2e-2 (Polach).
     scale = np.max(np.abs(fd), axis=0, keepdims=True)
     scale = np.where(scale > 0, scale, np.max(np.abs(fd)))
     np.testing.assert_array_less(np.abs(a - fd) / scale, 1e-6)
