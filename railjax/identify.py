@@ -142,10 +142,11 @@ UNKNOWNS: dict[str, Unknown] = {
         Unknown("h_floor", 0.7, 1.3, "m",
                 "floor 0.9 to 1.5 m above the rail with the carbody centre of mass 2.21 m above "
                 "it (preset geometry): depth 0.71 to 1.31 m below the centre of mass"),
-        Unknown("alignment_scale", 0.4, 1.5, "1",
-                "factor on the D1 sigma of QN2: the paper may have scaled another band (e.g. "
-                "the whole synthesised 1-120 m band, which would put D1 near 0.7 of it) or "
-                "quantity; spec reference-results.md"),
+        Unknown("alignment_scale", 0.3, 1.5, "1",
+                "factor on the D1 sigma of QN2: the paper may have scaled another band to it "
+                "(spec reference-results.md); for the ORE B176 shape the D1 sigma is 0.30 of the "
+                "0.5-200 m band's, 0.38 of 1-120 m's, 0.56 of 1-60 m's; up to 1.5 for a rough "
+                "realisation"),
         Unknown("mu", 0.2, 0.45, "1", "wheel/rail friction, wet to dry rail (spec contact.md §4)"),
     )
 }  # fmt: skip
@@ -483,7 +484,7 @@ class IdentifyResult:
         median_start, median: the 12 Table 2 medians [m/s^2] before and after.
         hunting_hz_start, hunting_hz: the hunting line [Hz].
         u_start_m, u_m: (4,) seed medians of max |u| at 200 km/h [m].
-        jacobian: (n_obs, n) ``dr / d log p`` at the fit.
+        jacobian: (n_obs, n) ``dr / dz`` at the fit (the fit's own coordinates).
         history: one entry per Levenberg-Marquardt iteration.
     """
 
@@ -520,8 +521,30 @@ class IdentifyResult:
         return self.problem.car(self.z)
 
     def information(self) -> dict:
-        """Fisher/Gauss-Newton information at the fit (module docstring): what is pinned down."""
-        return identifiability(self.jacobian, self.problem.names)
+        """Fisher/Gauss-Newton information at the fit (module docstring): what is pinned down.
+
+        Over the unknowns *not* at a bound (:meth:`at_bound`): at a bound the sigmoid's slope
+        vanishes, so ``d log p / dz`` cannot be undone there, and such a value is not determined
+        by the data but by its range. For each of those, ``at_bound`` gives the side and whether
+        the loss still falls beyond it (``pushes_beyond``: the data ask for a value outside the
+        stated range).
+        """
+        names = self.problem.names
+        bound = self.at_bound()
+        free = [i for i, n in enumerate(names) if n not in bound]
+        j_log = _jacobian_log(self.problem, self.z, self.jacobian)
+        info = identifiability(j_log[:, free], [names[i] for i in free]) if free else {}
+        slope = 2.0 * self.jacobian.T @ self.residuals  # d loss / dz
+        info["at_bound"] = {
+            n: {
+                "bound": bound[n],
+                "loss_slope_z": float(slope[i]),
+                "pushes_beyond": bool(slope[i] > 0 if bound[n] == "lower" else slope[i] < 0),
+            }
+            for i, n in enumerate(names)
+            if n in bound
+        }
+        return info
 
     def at_bound(self) -> dict[str, str]:
         """``{unknown: "lower" | "upper"}`` for values within :data:`BOUND_FRACTION` of a bound."""
@@ -781,7 +804,7 @@ def identify(
         hunting_hz=float(aux["hunting_hz"]),
         u_start_m=np.asarray(aux0["u_median_200_m"]),
         u_m=np.asarray(aux["u_median_200_m"]),
-        jacobian=_jacobian_log(problem, z, jac),
+        jacobian=np.asarray(jac),
         history=history,
     )
 

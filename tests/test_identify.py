@@ -78,7 +78,8 @@ def test_recovers_known_parameters_from_its_own_observables(problem):
     found = synthetic.values(z)
     for n, v in truth.items():
         assert found[n] == pytest.approx(v, rel=2e-3), (n, found, history[-1])
-    assert float(r @ r) < 1e-6 * history[0]["loss"]
+    r_truth, _ = synthetic.evaluate(zt)  # the one-sided penalties keep their own values there
+    assert float(r @ r) <= float(r_truth @ r_truth) + 1e-6 * history[0]["loss"]
 
 
 def test_identifiability_names_what_the_data_cannot_separate():
@@ -128,6 +129,9 @@ def test_at_bound_is_reported(problem):
         u_start_m=np.zeros(4), u_m=np.zeros(4), jacobian=np.eye(3), history=[],
     )  # fmt: skip
     assert res.at_bound() == {"conicity": "lower"}
+    info = res.information()  # the Fisher information over the two free unknowns only
+    assert info["names"] == ["h_floor", "alignment_scale"]
+    assert info["at_bound"]["conicity"]["bound"] == "lower"
     assert "AT THE LOWER BOUND" in I.identified_source(res, "conicity")
 
 

@@ -12,7 +12,7 @@ EXPECTED = {
     "03_damper_tuning.ipynb": ("relative error", "held-out objective lowered", "fresh seeds"),
     "04_identify_paper_parameters.ipynb": (
         "Jacobian vs central differences",
-        "relative standard error of conicity",
+        "relative standard error of",
         "shipped identified preset",
     ),
 }

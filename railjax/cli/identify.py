@@ -187,12 +187,18 @@ def _print_report(report: dict) -> None:
     info = report["information"]
     print(f"loss {report['loss_start']:.4g} -> {report['loss']:.4g}; band "
           f"{report['band_m'][0]:g}-{report['band_m'][1]:g} m")  # fmt: skip
-    for i, n in enumerate(report["unknowns"]):
+    sd = dict(zip(info.get("names", []), info.get("relative_sd", []), strict=True))
+    for n in report["unknowns"]:
         lo, hi = report["bounds"][n]
-        flag = f"  AT THE {bound[n].upper()} BOUND" if n in bound else ""
+        if n in bound:
+            beyond = info["at_bound"][n]["pushes_beyond"]
+            note = f"AT THE {bound[n].upper()} BOUND" + (
+                " (the data ask beyond it)" if beyond else ""
+            )
+        else:
+            note = f"+-{100 * sd[n]:.1f} %"
         print(f"  {n:<24} {report['start'][n]:.4g} -> {report['values'][n]:.4g} "
-              f"{UNITS.get(n, '1')} (range {lo:g}-{hi:g}; +-{100 * info['relative_sd'][i]:.1f} %)"
-              f"{flag}")  # fmt: skip
+              f"{UNITS.get(n, '1')} (range {lo:g}-{hi:g}; {note})")  # fmt: skip
     t = report["table2"]
     print(f"Table 2 values inside the seeds' 5-95 % band: {t['inside_band_start']} -> "
           f"{t['inside_band']} of 12")  # fmt: skip
