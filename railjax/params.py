@@ -429,6 +429,11 @@ def _read_preset_text(name_or_path: str | Path) -> str:
 
 def _preset_document(name_or_path: str | Path) -> dict[str, dict[str, Any]]:
     """``{name: entry}`` of a preset, every entry checked (value, unit); :class:`PresetError`."""
+    return _checked_document(name_or_path)[1]
+
+
+def _checked_document(name_or_path: str | Path) -> tuple[dict[str, Any], dict[str, dict]]:
+    """The decoded preset object and its checked ``{name: entry}`` (:func:`_preset_document`)."""
     text = _read_preset_text(name_or_path)
 
     def refuse(reason: str) -> PresetError:
@@ -483,7 +488,112 @@ def _preset_document(name_or_path: str | Path) -> dict[str, dict[str, Any]]:
         raise refuse(
             f"missing parameter(s): {', '.join(missing)} (a preset names all {len(UNITS)})"
         )
-    return entries
+    return doc, entries
+
+
+SCENARIO_UNITS: dict[str, str] = {
+    "alignment_scale": "1",
+    "lambda_min_m": "m",
+    "lambda_max_m": "m",
+}
+"""Keys of a preset's optional ``"scenario"`` object and their units (:func:`preset_scenario`)."""
+ALIGNMENT_SCALE_MAX = 10.0
+"""Largest accepted ``alignment_scale`` (ten times a quality level's D1 sigma is no longer it)."""
+_SCENARIO_FORM = (
+    '"scenario" is {"alignment_scale": {"value": number, "unit": "1"}, '
+    '"lambda_min_m": {"value": number, "unit": "m"}, "lambda_max_m": {...}}, each optional'
+)
+
+
+def preset_scenario(name_or_path: str | Path = "dumitriu2016") -> dict[str, float]:
+    """The track settings a preset carries beside its vehicle values (``{}`` when it has none).
+
+    A preset may hold a top-level ``"scenario"`` object (written by
+    :meth:`railjax.identify.IdentifyResult.save_preset`) whose entries have the form of the
+    parameters' (``{"value": number, "unit": "...", "source": "..."}``):
+
+    * ``alignment_scale`` [1]: factor on the D1-band sigma of every quality level, in
+      ``(0, 10]`` (the paper's track may have been scaled to its quality level over another
+      band or quantity than the D1 band: spec `reference-results.md`);
+    * ``lambda_min_m``, ``lambda_max_m`` [m]: the synthesised wavelength band
+      (:class:`railjax.plan.TrackSpec`), given together, ``0 < lambda_min_m < lambda_max_m``;
+      whether the band suits a track grid is checked where the tracks are synthesised.
+
+    Only ``railjax paper`` (:func:`railjax.paper.run_paper_study`) applies the scenario; every
+    other command reads a preset's vehicle values alone (:func:`load_preset`).
+
+    Args:
+        name_or_path: a shipped preset name or a preset file, as for :func:`load_preset`.
+
+    Returns:
+        ``{key: value}`` [SI] of the keys present.
+
+    Raises:
+        railjax.errors.PresetError: the preset cannot be loaded (as :func:`load_preset`), or its
+            scenario is not an object, has an unknown key, an entry without a number value or
+            with the wrong unit, a non-finite value, ``alignment_scale`` outside ``(0, 10]``,
+            one band edge without the other, or a band not ``0 < lambda_min_m < lambda_max_m``.
+
+    Example:
+        >>> preset_scenario("dumitriu2016")
+        {}
+    """
+    doc, _ = _checked_document(name_or_path)
+
+    def refuse(reason: str) -> PresetError:
+        return PresetError(name_or_path, reason)
+
+    if "scenario" not in doc:
+        return {}
+    block = doc["scenario"]
+    if not isinstance(block, dict):
+        raise refuse(f'"scenario" is {_json_kind(block)}, not an object; {_SCENARIO_FORM}')
+    out: dict[str, float] = {}
+    for key, entry in block.items():
+        if key not in SCENARIO_UNITS:
+            near = difflib.get_close_matches(str(key), list(SCENARIO_UNITS), n=1)
+            hint = f" (nearest: {near[0]})" if near else ""
+            raise refuse(f"scenario: unknown key {key!r}{hint}; known: {', '.join(SCENARIO_UNITS)}")
+        unit = SCENARIO_UNITS[key]
+        if not isinstance(entry, dict) or "value" not in entry:
+            raise refuse(
+                f'scenario {key}: expected {{"value": number, "unit": "{unit}"}}, '
+                f"got {json.dumps(entry, allow_nan=True)[:40]}"
+            )
+        if entry.get("unit") != unit:
+            got = "no unit" if "unit" not in entry else f"unit {entry['unit']!r}"
+            raise refuse(f"scenario {key}: {got}, expected {unit!r}")
+        v = entry["value"]
+        if isinstance(v, bool) or not isinstance(v, int | float):
+            raise refuse(
+                f"scenario {key}: value must be a number [{unit}], got {_json_kind(v)} "
+                f"{json.dumps(v)[:40]}"
+            )
+        try:
+            value = float(v)
+        except OverflowError:
+            raise refuse(f"scenario {key}: value too large [{unit}]") from None
+        if not math.isfinite(value):
+            raise refuse(f"scenario {key} [{unit}] must be finite, got {value}")
+        out[key] = value
+    scale = out.get("alignment_scale")
+    if scale is not None and not 0.0 < scale <= ALIGNMENT_SCALE_MAX:
+        raise refuse(
+            f"scenario alignment_scale [1] = {scale:g} must be in (0, {ALIGNMENT_SCALE_MAX:g}]: "
+            "a factor on the quality level's D1-band sigma"
+        )
+    edges = [k for k in ("lambda_min_m", "lambda_max_m") if k in out]
+    if len(edges) == 1:
+        other = "lambda_max_m" if edges[0] == "lambda_min_m" else "lambda_min_m"
+        raise refuse(f"scenario: {edges[0]} without {other}; the band's edges come together")
+    if edges:
+        lo, hi = out["lambda_min_m"], out["lambda_max_m"]
+        if not 0.0 < lo < hi:
+            raise refuse(
+                f"scenario band: lambda_min_m = {lo:g} m and lambda_max_m = {hi:g} m must "
+                "satisfy 0 < lambda_min_m < lambda_max_m"
+            )
+    return out
 
 
 def preset_metadata(name_or_path: str | Path = "dumitriu2016") -> dict[str, dict[str, str]]:

@@ -171,7 +171,10 @@ def test_malformed_preset_file(tmp_path, capsys, content, reason):
         (lambda d: d, "is a directory, not a preset file"),
         (lambda d: d / "missing.json", "no such file"),
         (lambda d: d / "sub" / "car", "no such file"),
-        (lambda d: "dumitriu2017", "unknown preset (nearest: dumitriu2016) and no such file"),
+        (
+            lambda d: "dumitriu2017",
+            "unknown preset (nearest: dumitriu2016, dumitriu2016-identified) and no such file",
+        ),
         (lambda d: "nosuchcar", "shipped presets: dumitriu2016"),
     ],
     ids=["directory", "missing-file", "missing-no-suffix", "typo-of-shipped", "unknown-name"],

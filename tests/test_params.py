@@ -1,5 +1,7 @@
 import functools
+import json
 import math
+from pathlib import Path
 
 import jax
 import numpy as np
@@ -8,12 +10,16 @@ import pytest
 import railjax
 from railjax.params import (
     GRAVITY,
+    SCENARIO_UNITS,
     ParameterError,
+    PresetError,
     from_dict,
     load_preset,
     parameter_names,
     parse_assignments,
     preset_metadata,
+    preset_names,
+    preset_scenario,
     save_preset,
     static_wheel_load,
     to_dict,
@@ -119,3 +125,106 @@ def test_unknown_names_and_presets_raise():
 def test_options_reject_unknown_choices():
     with pytest.raises(ValueError, match="creep_law"):
         railjax.ModelOptions(creep_law="fastsim")
+
+
+# --- the optional "scenario" object of a preset -------------------------------------------------
+
+
+def _reference_document() -> dict:
+    from importlib import resources
+
+    return json.loads((resources.files("railjax") / "presets" / "dumitriu2016.json").read_text())
+
+
+def _with_scenario(tmp_path, scenario) -> Path:
+    doc = _reference_document()
+    doc["scenario"] = scenario
+    path = tmp_path / "car.json"
+    path.write_text(json.dumps(doc, allow_nan=True))
+    return path
+
+
+GOOD_SCENARIO = {
+    "alignment_scale": {"value": 0.8, "unit": "1", "source": "test"},
+    "lambda_min_m": {"value": 2.0, "unit": "m"},
+    "lambda_max_m": {"value": 60.0, "unit": "m"},
+}
+
+
+def test_preset_without_scenario_has_an_empty_one():
+    assert preset_scenario("dumitriu2016") == {}
+    assert preset_scenario() == {}
+
+
+def test_scenario_is_read_and_load_preset_ignores_it(tmp_path):
+    path = _with_scenario(tmp_path, GOOD_SCENARIO)
+    assert preset_scenario(path) == {"alignment_scale": 0.8, "lambda_min_m": 2.0,
+                                     "lambda_max_m": 60.0}  # fmt: skip
+    # The vehicle values are those of the document, the scenario no parameter.
+    assert to_dict(load_preset(path)) == to_dict(load_preset("dumitriu2016"))
+    assert set(preset_metadata(path)) == set(parameter_names())
+    only_scale = _with_scenario(tmp_path, {"alignment_scale": {"value": 1, "unit": "1"}})
+    assert preset_scenario(only_scale) == {"alignment_scale": 1.0}
+    assert preset_scenario(_with_scenario(tmp_path, {})) == {}
+
+
+def test_shipped_identified_preset_loads_with_a_valid_scenario():
+    assert "dumitriu2016-identified" in preset_names()
+    assert preset_names()[0] == "dumitriu2016"
+    p = load_preset("dumitriu2016-identified")
+    assert set(to_dict(p)) == set(parameter_names())
+    sc = preset_scenario("dumitriu2016-identified")
+    assert set(sc) == set(SCENARIO_UNITS)  # alignment_scale and the band
+    assert 0 < sc["alignment_scale"] <= 10 and 0 < sc["lambda_min_m"] < sc["lambda_max_m"]
+    meta = preset_metadata("dumitriu2016-identified")
+    assert "identified" in meta["conicity"]["source"]
+
+
+@pytest.mark.parametrize(
+    "scenario, reason",
+    [
+        ([1, 2], '"scenario" is an array, not an object'),
+        ({"alignment": {"value": 1.0, "unit": "1"}},
+         "scenario: unknown key 'alignment' (nearest: alignment_scale); known: alignment_scale"),
+        ({"alignment_scale": 0.8}, 'scenario alignment_scale: expected {"value": number'),
+        ({"alignment_scale": {"value": "big", "unit": "1"}},
+         'scenario alignment_scale: value must be a number [1], got a string "big"'),
+        ({"alignment_scale": {"value": True, "unit": "1"}},
+         "scenario alignment_scale: value must be a number [1], got a boolean"),
+        ({"alignment_scale": {"value": 0.8}}, "scenario alignment_scale: no unit, expected '1'"),
+        ({"lambda_min_m": {"value": 1.0, "unit": "mm"}, "lambda_max_m": {"value": 9, "unit": "m"}},
+         "scenario lambda_min_m: unit 'mm', expected 'm'"),
+        ({"alignment_scale": {"value": math.nan, "unit": "1"}},
+         "scenario alignment_scale [1] must be finite, got nan"),
+        ({"alignment_scale": {"value": 0.0, "unit": "1"}},
+         "scenario alignment_scale [1] = 0 must be in (0, 10]"),
+        ({"alignment_scale": {"value": 12.0, "unit": "1"}},
+         "scenario alignment_scale [1] = 12 must be in (0, 10]"),
+        ({"lambda_min_m": {"value": 2.0, "unit": "m"}},
+         "scenario: lambda_min_m without lambda_max_m"),
+        ({"lambda_min_m": {"value": 30.0, "unit": "m"}, "lambda_max_m": {"value": 25, "unit": "m"}},
+         "scenario band: lambda_min_m = 30 m and lambda_max_m = 25 m must satisfy 0 <"),
+        ({"lambda_min_m": {"value": -1.0, "unit": "m"}, "lambda_max_m": {"value": 25, "unit": "m"}},
+         "must satisfy 0 < lambda_min_m < lambda_max_m"),
+    ],
+    ids=["not-object", "unknown-key", "bare-number", "string", "boolean", "no-unit", "bad-unit",
+         "nan", "zero-scale", "large-scale", "one-edge", "band-reversed", "band-negative"],
+)  # fmt: skip
+def test_bad_scenarios_are_refused_with_the_reason(tmp_path, scenario, reason):
+    path = _with_scenario(tmp_path, scenario)
+    with pytest.raises(PresetError) as err:
+        preset_scenario(path)
+    assert reason in err.value.reason, err.value.reason
+    assert str(err.value) == f"preset {path}: {err.value.reason}" and "\n" not in str(err.value)
+    # The vehicle values stay loadable: only the paper study applies a scenario.
+    assert to_dict(load_preset(path)) == to_dict(load_preset("dumitriu2016"))
+
+
+def test_scenario_of_a_broken_preset_is_the_preset_error(tmp_path):
+    doc = _reference_document()
+    del doc["parameters"]["dampers"]["c_yc"]
+    doc["scenario"] = GOOD_SCENARIO
+    path = tmp_path / "broken.json"
+    path.write_text(json.dumps(doc))
+    with pytest.raises(PresetError, match="missing parameter"):
+        preset_scenario(path)
