@@ -38,7 +38,7 @@ def study(tmp_path_factory):
 
 def test_files_written(study):
     out, report = study
-    for name in ("report.md", "report.json", "results.nc"):
+    for name in ("report.md", "report.json", "results.nc", "results-identified.nc"):
         assert (out / name).is_file(), name
     pngs = sorted(p.name for p in out.glob("*.png"))
     for stem in (
@@ -84,6 +84,7 @@ def test_report_json_keys(study):
         "comfort",
         "safety",
         "assessment_notes",
+        "validation",
     ):
         assert key in data, key
     for q in QUALITIES:
@@ -154,6 +155,104 @@ def test_report_md_table_and_discussion(study):
         assert "Every paper value of Table 2 lies inside" in md
 
 
+def test_validation_section_runs_both_presets_side_by_side(study):
+    from railjax.assess import hunting_frequency
+    from railjax.params import load_preset, preset_scenario
+    from railjax.results import load_dataset
+    from railjax.track import quality_sigma
+
+    out, report = study
+    val = report["validation"]
+    a, b = val["presets"]["as_read"], val["presets"]["identified"]
+    assert (a["preset"], b["preset"]) == (paper.PRESET, paper.IDENTIFIED_PRESET)
+    assert "refitted" in val["note"] and val["n_seeds"] == report["settings"]["n_seeds"]
+    assert val["seeds"] == list(range(paper.SMALL_N_SEEDS)) and val["length_m"] == 60.0
+    # The as-read side is the report's reference, unchanged.
+    assert a["acceleration"] == report["acceleration"] and a["comparison"] == report["comparison"]
+    assert a["sigmas_mm"] == report["settings"]["sigmas_mm"] and a["scenario"] == {}
+    assert a["changed_from_reference"] == {}
+    # The identified run applies the preset's scenario: sigma x alignment_scale, its band.
+    sc = preset_scenario(paper.IDENTIFIED_PRESET)
+    assert b["scenario"] == sc
+    for q in QUALITIES:
+        want = quality_sigma(q, paper.VMAX_KMH) * sc["alignment_scale"]
+        assert b["sigmas_mm"][q] == pytest.approx(want * 1e3, rel=1e-12)
+    assert b["lambda_band_m"] == [sc["lambda_min_m"], sc["lambda_max_m"]]
+    ds = load_dataset(out / "results-identified.nc")
+    assert list(ds.quality.values) == list(QUALITIES) and ds.sizes["seed"] == val["n_seeds"]
+    assert [s * 1e3 for s in ds.sigma_m.values] == [b["sigmas_mm"][q] for q in QUALITIES]
+    assert [ds.attrs["settings"][k] for k in ("lambda_min_m", "lambda_max_m")] == b["lambda_band_m"]
+    # Its vehicle values: the preset's (not the reference's), so other numbers.
+    ident = load_preset(paper.IDENTIFIED_PRESET)
+    assert set(b["changed_from_reference"]) >= {"conicity", "h_floor"}
+    assert b["acceleration"]["QN2"]["200"]["front"]["rms"] != a["acceleration"]["QN2"]["200"][
+        "front"]["rms"]  # fmt: skip
+    assert b["hunting_200"]["frequency_hz"] == pytest.approx(hunting_frequency(ident, 200.0))
+    assert a["hunting_200"]["frequency_hz"] == pytest.approx(hunting_frequency(load_preset(), 200))
+    for blk in (a, b):
+        assert 0 <= blk["n_inside"] <= 12 and len(blk["comparison"]) == 12
+        assert set(blk["acceleration"]) == set(QUALITIES)  # QN1 too: validation
+        u = blk["wheelset_max_u_mm_200"]
+        assert len(u["median"]) == 4 and blk["u_below_limit"] == (max(u["median"]) < 6.0)
+        assert len(blk["leading_above_trailing"]) == 2
+        assert set(blk["body_modes_200"]) == {"lower_sway", "upper_sway", "yaw"}
+        assert all(0 < f < 3 for f in blk["body_modes_200"].values())
+        for v in SPEEDS:
+            assert set(blk["critical_points"][v].values()) <= set(POINTS)
+    assert val["paper"]["critical_points_text"] == {"100": "rear", "200": "front"}
+    assert val["paper"]["body_modes_hz"] == {"lower_sway": 0.46, "upper_sway": 1.212, "yaw": 0.78}
+    # report.md: the section, both presets in each table, the counts.
+    md = (out / "report.md").read_text()
+    section = md[md.index("## Identified preset (validation)") :]
+    section = section[: section.index("\n## ", 1)]
+    assert "**Nothing in this section was refitted.**" in section
+    head = "| speed | quantity | point | paper | dumitriu2016 (as read) | dumitriu2016-identified |"
+    assert head in section
+    assert (
+        f"Paper values inside the 5-95 % band: {a['n_inside']} of 12 (as read), "
+        f"{b['n_inside']} of 12 (identified)." in section
+    )
+    assert f"sigma x alignment_scale = {sc['alignment_scale']:.4g}" in section
+    for row in (
+        "| hunting line [Hz] | about 3.6 |",
+        "| carbody lower sway [Hz] | 0.46 |",
+        "| carbody upper sway [Hz] | 1.212 |",
+        "| carbody yaw [Hz] | 0.78 |",
+        "| max \\|u\\| wheelsets 1-4 [mm] | < 6 |",
+        "| 100 km/h | maximum | above rear bogie |",
+        "### Critical points (not fitted)",
+        "### QN1 track (not fitted) [m/s²]",
+    ):
+        assert row in section, row
+    qn1 = section[section.index("### QN1 track") :].splitlines()
+    assert len([ln for ln in qn1 if ln.startswith("| ") and " km/h | " in ln]) == 12
+    assert paper.render_validation_markdown(report).startswith("## Identified preset")
+    assert paper.render_validation_markdown({"validation": None}) == ""
+
+
+def test_study_config_chooses_the_second_preset(tmp_path):
+    from railjax.errors import PresetError
+    from railjax.params import load_preset
+
+    assert paper.StudyConfig.make(small=True).identified == paper.IDENTIFIED_PRESET
+    # A car given by the caller is studied alone unless a second preset is named.
+    assert paper.StudyConfig.make(small=True, params=load_preset()).identified is None
+    assert paper.StudyConfig.make(small=True, identified=False).identified is None
+    doc = json.loads((Path(paper.__file__).parents[1] / "presets" / "dumitriu2016.json")
+                     .read_text())  # fmt: skip
+    doc["scenario"] = {"alignment_scale": {"value": 0.5, "unit": "1"}}
+    path = tmp_path / "half.json"
+    path.write_text(json.dumps(doc))
+    cfg = paper.StudyConfig.make(small=True, identified=path)
+    assert cfg.identified == str(path) and cfg.identified_scenario == {"alignment_scale": 0.5}
+    assert cfg.identified_sigmas_m == pytest.approx((0.4e-3, 0.55e-3), rel=1e-12)
+    assert (cfg.identified_track.lambda_min_m, cfg.identified_track.lambda_max_m) == (1.0, 120.0)
+    doc["scenario"] = {"alignment_scale": {"value": 50.0, "unit": "1"}}
+    path.write_text(json.dumps(doc))
+    with pytest.raises(PresetError, match="alignment_scale"):
+        paper.StudyConfig.make(small=True, identified=path)
+
+
 def test_cli_json(tmp_path, capsys, study):
     assert os.environ.get("RAILJAX_SMALL") == "1"  # set by conftest: small defaults
     out = tmp_path / "rep"
@@ -163,8 +262,27 @@ def test_cli_json(tmp_path, capsys, study):
     assert obj["settings"]["n_seeds"] == paper.SMALL_N_SEEDS
     assert (out / "report.json").is_file() and (out / "report.md").is_file()
     assert Path(obj["files"]["results_nc"]).is_file()
+    assert Path(obj["files"]["results_identified_nc"]).is_file()
     # common random numbers: the same seeds give the same numbers as the API study
     assert obj["acceleration"] == study[1]["acceleration"]
+    assert obj["validation"] == study[1]["validation"]  # both presets by default
+    assert "dumitriu2016 and dumitriu2016-identified (validation)" in captured.err
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [["--preset", "dumitriu2016"], ["--no-identified"], ["--set", "mu=0.35"]],
+    ids=["named-preset", "no-identified", "set"],
+)
+def test_cli_runs_one_car_when_asked(tmp_path, capsys, study, argv):
+    out = tmp_path / "rep"
+    args = ["paper", "--out", str(out), "--no-sensitivity", "--no-figures", "--json", *argv]
+    assert main(args) == 0
+    obj = _strict_json(capsys.readouterr().out)
+    assert obj["validation"] is None and "results_identified_nc" not in obj["files"]
+    assert not (out / "results-identified.nc").exists()
+    assert "## Identified preset (validation)" not in (out / "report.md").read_text()
+    assert obj["acceleration"] == study[1]["acceleration"]  # mu=0.35 is the preset's value
 
 
 @pytest.mark.parametrize(
@@ -187,6 +305,26 @@ def test_cli_bad_arguments(tmp_path, capsys, argv):
     assert err.startswith("railjax: error:") and "\n" not in err
 
 
+def test_cli_preset_with_a_scenario(tmp_path, capsys):
+    from railjax.cli.paper import _scenario_notice
+
+    # Studied alone, a preset's scenario is not applied, and the log says so.
+    notice = _scenario_notice(paper.IDENTIFIED_PRESET)
+    assert "is not applied" in notice and "alignment_scale" in notice
+    assert _scenario_notice(paper.PRESET) is None
+    # A bad scenario is a bad preset: one line, nothing run or written.
+    doc = json.loads((Path(paper.__file__).parents[1] / "presets" / "dumitriu2016.json")
+                     .read_text())  # fmt: skip
+    doc["scenario"] = {"lambda_min_m": {"value": 5.0, "unit": "m"}}
+    path = tmp_path / "car.json"
+    path.write_text(json.dumps(doc))
+    out = tmp_path / "rep"
+    assert main(["paper", "--out", str(out), "--preset", str(path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"railjax: error: preset {path}: scenario: lambda_min_m without")
+    assert "\n" not in err and not out.exists()
+
+
 def test_cli_out_is_a_file(tmp_path, capsys):
     f = tmp_path / "file.txt"
     f.write_text("x")
@@ -206,25 +344,28 @@ def test_interrupted_study_resumes_bitwise(tmp_path, study, monkeypatch):
     def save(self, index, leaves):
         original(self, index, leaves)
         saved.append(self.directory.name)
-        if len(saved) == 3:  # the reference sweep and two sensitivity variants are done
+        if len(saved) == 3:  # the reference, the identified and one sensitivity sweep are done
             raise KeyboardInterrupt
 
     with monkeypatch.context() as m:
         m.setattr(SweepCheckpoint, "save", save)
         with pytest.raises(KeyboardInterrupt):
             paper.run_paper_study(out, small=True, figures=False, checkpoint=ckpt)
-    assert saved[0] == "reference" and sorted(p.name for p in ckpt.iterdir()) == sorted(saved)
+    assert saved[:2] == ["reference", "identified"]
+    assert sorted(p.name for p in ckpt.iterdir()) == sorted(saved)
     assert not (out / "results.nc").exists()
     calls, chunk = [], engine.sweep_chunk
     monkeypatch.setattr(engine, "sweep_chunk", lambda *a, **k: calls.append(1) or chunk(*a, **k))
     report = paper.run_paper_study(out, small=True, figures=False, checkpoint=ckpt)
-    assert len(calls) == len(paper.VARIANTS) - 2  # only the sweeps not yet done ran
+    assert len(calls) == len(paper.VARIANTS) - 1  # only the sweeps not yet done ran
     assert not ckpt.exists()
-    ref, res = load_dataset(study[0] / "results.nc"), load_dataset(out / "results.nc")
-    assert set(res.variables) == set(ref.variables)
-    for name in ref.variables:
-        a, b = ref[name].values, res[name].values
-        assert a.dtype == b.dtype and a.tobytes() == b.tobytes(), name
+    for file in ("results.nc", "results-identified.nc"):
+        ref, res = load_dataset(study[0] / file), load_dataset(out / file)
+        assert set(res.variables) == set(ref.variables)
+        for name in ref.variables:
+            a, b = ref[name].values, res[name].values
+            assert a.dtype == b.dtype and a.tobytes() == b.tobytes(), (file, name)
+    assert report["validation"] == study[1]["validation"]
     for mine, theirs in zip(
         report["sensitivity"]["variants"], study[1]["sensitivity"]["variants"], strict=True
     ):

@@ -51,17 +51,22 @@ def parameter_epilog() -> str:
     return f"parameters (for --set, --vary, --params), SI units: {names}"
 
 
-def add_vehicle_arguments(parser: argparse.ArgumentParser) -> None:
+def add_vehicle_arguments(
+    parser: argparse.ArgumentParser, *, preset_default: str | None = "dumitriu2016",
+    preset_help: str | None = None,
+) -> None:  # fmt: skip
     """``--preset NAME`` and repeatable ``--set NAME=VALUE`` (SI), shared by the commands.
 
     Also ends the command's help with the list of parameter names and units, which the
-    unknown-name messages point to.
+    unknown-name messages point to. ``preset_default=None`` lets a command tell whether a
+    preset was named (it then resolves the default itself; ``preset_help`` says what it does).
     """
     parser.add_argument(
         "--preset",
-        default="dumitriu2016",
+        default=preset_default,
         metavar="NAME|FILE.json",
-        help="parameter preset: a shipped name or a JSON file written by --out of railjax tune "
+        help=preset_help
+        or "parameter preset: a shipped name or a JSON file written by --out of railjax tune "
         "or railjax.save_preset (default: %(default)s)",
     )
     parser.add_argument(

@@ -3,8 +3,13 @@
 Runs :func:`railjax.paper.run_paper_study`: the reference car on QN1 and QN2 track (200 km/h
 class) at 100 and 200 km/h over many track realisations, the modal analysis at both speeds and
 (unless ``--no-sensitivity``) the one-change-at-a-time sensitivity runs, and writes
-``report.md``, ``report.json``, ``results.nc`` and the figures into ``--out``. ``--json`` prints
-the report dict with the file paths as one JSON object. With ``RAILJAX_SMALL=1`` in the
+``report.md``, ``report.json``, ``results.nc`` and the figures into ``--out``. By default it
+runs two presets: ``dumitriu2016`` as read (the reference of the whole report) and, beside it,
+``dumitriu2016-identified`` with its track scenario (same seeds, qualities and speeds, no
+sensitivity runs) for the section "Identified preset (validation)" and
+``results-identified.nc``; naming ``--preset`` or any ``--set`` runs that one car alone, as
+does ``--no-identified``. ``--json`` prints the report dict with the file paths as one JSON
+object. With ``RAILJAX_SMALL=1`` in the
 environment the default size is the test size (2 seeds x 60 m); ``--seeds`` and ``--length-m``
 override either default.
 """
@@ -51,7 +56,18 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "--length-m", type=float, default=None,
         help="evaluated length per run [m] (default: 1000; 60 with RAILJAX_SMALL=1)",
     )  # fmt: skip
-    add_vehicle_arguments(p)
+    add_vehicle_arguments(
+        p, preset_default=None,
+        preset_help="parameter preset: a shipped name or a JSON file written by --out of "
+        "railjax tune or railjax.save_preset; naming one runs that car alone (default: "
+        "dumitriu2016 as read, the report's reference, and dumitriu2016-identified beside it "
+        "with its track scenario in the section 'Identified preset (validation)')",
+    )  # fmt: skip
+    p.add_argument(
+        "--no-identified", action="store_true",
+        help="run the reference preset alone, without dumitriu2016-identified beside it "
+        "(default: both, unless --preset or --set is given)",
+    )  # fmt: skip
     p.add_argument("--no-sensitivity", action="store_true", help="skip the sensitivity runs")
     p.add_argument("--no-figures", action="store_true", help="do not write the PNG figures")
     add_memory_argument(p)
@@ -96,11 +112,17 @@ def run(args) -> int:
     """Execute ``railjax paper``; returns the exit status."""
     _check_args(args)
     from railjax.engine import ConfigError
-    from railjax.paper import StudyConfig, check_study, run_study
+    from railjax.paper import IDENTIFIED_PRESET, PRESET, StudyConfig, check_study, run_study
     from railjax.params import ParameterError
 
     small = args.small or os.environ.get("RAILJAX_SMALL") == "1"
+    # A car the user chose (a preset or a change) is studied alone; the default studies the
+    # as-read reference and validates the identified preset beside it.
+    both = args.preset is None and not args.set and not args.no_identified
+    if args.preset is None:
+        args.preset = PRESET
     params = vehicle_params(args)  # before the log line: a bad preset is the only output
+    notice = None if both else _scenario_notice(args.preset)
     try:
         cfg = StudyConfig.make(
             args.seeds,
@@ -112,14 +134,19 @@ def run(args) -> int:
             small=small,
             figures=not args.no_figures,
             checkpoint=checkpoint_dir(args.out) if args.checkpoint or args.resume else None,
+            identified=IDENTIFIED_PRESET if both else None,
         )
         check_study(cfg)  # too short or too large: the error is the only output
     except (ConfigError, ParameterError) as exc:
         raise CliError(str(exc)) from None
     log(
-        f"paper: QN1/QN2 x 100/200 km/h x {cfg.n_seeds} seeds x {cfg.length_m:g} m"
+        f"paper: {args.preset}"
+        f"{f' and {cfg.identified} (validation)' if cfg.identified else ''}, "
+        f"QN1/QN2 x 100/200 km/h x {cfg.n_seeds} seeds x {cfg.length_m:g} m"
         f"{'' if args.no_sensitivity else ', with sensitivity runs'} -> {args.out}"
     )
+    if notice:
+        log(notice)
     if args.resume and checkpoint_dir(args.out).is_dir():
         log(f"paper: resuming from {checkpoint_dir(args.out)}")
     try:
@@ -134,3 +161,24 @@ def run(args) -> int:
     else:
         print(Path(report["files"]["report_md"]).read_text(), end="")
     return 0
+
+
+def _scenario_notice(preset: str) -> str | None:
+    """A preset studied alone keeps the standard track: the line saying so, if it has a scenario.
+
+    Raises:
+        CliError: the preset's scenario is unusable (:func:`railjax.params.preset_scenario`).
+    """
+    from railjax.params import ParameterError, preset_scenario
+
+    try:
+        scenario = preset_scenario(preset)  # the preset loaded already: only its scenario fails
+    except ParameterError as exc:
+        raise CliError(str(exc)) from None
+    if not scenario:
+        return None
+    return (
+        f"paper: the scenario of preset {preset} ({', '.join(scenario)}) is not applied: a "
+        "preset studied alone runs on the standard track; the default run applies it in the "
+        "validation section"
+    )

@@ -15,9 +15,12 @@ import numpy as np
 from railjax import jsonio
 from railjax.assess import NMV_SCALE
 from railjax.paper.scenario import (
+    BODY_MODES,
     MODE_MAX_HZ,
     PAPER_CLAIM,
+    PAPER_HUNTING_HZ,
     PAPER_TABLE2,
+    PAPER_U_LIMIT_MM,
     POINT_NAMES,
     POINTS,
     SPEEDS_KMH,
@@ -27,12 +30,16 @@ from railjax.paper.scenario import (
 from railjax.units import SPEED_MAX_KMH
 
 __all__ = [
+    "body_modes",
     "cell_name",
     "check_claim",
     "compare_with_paper",
+    "critical_points",
     "discussion_line",
+    "hunting_line",
     "render_assessment_markdown",
     "render_markdown",
+    "render_validation_markdown",
 ]
 
 # --- comparison with the paper --------------------------------------------------------------
@@ -134,6 +141,70 @@ def check_claim(acceleration: dict, metrics, iq: int) -> dict:
     return out
 
 
+def hunting_line(mode_records: list[dict]) -> dict:
+    """The hunting line: the least-damped bogie or wheelset mode of a modal analysis.
+
+    The mode :func:`railjax.assess.hunting_frequency` picks (the same rule on the records of
+    :func:`railjax.paper.modal_analysis`).
+
+    Returns:
+        ``{"frequency_hz", "damping_ratio", "mode"}``, all ``None`` without such a mode.
+
+    Example:
+        >>> recs = [{"frequency_hz": 4.4, "damping_ratio": 0.07, "dominant": "bogie lateral"},
+        ...         {"frequency_hz": 0.8, "damping_ratio": 0.01, "dominant": "carbody yaw"}]
+        >>> hunting_line(recs)["frequency_hz"]
+        4.4
+    """
+    cand = [r for r in mode_records if r["dominant"].startswith(("bogie", "wheelset"))]
+    if not cand:
+        return {"frequency_hz": None, "damping_ratio": None, "mode": None}
+    r = min(cand, key=lambda r: r["damping_ratio"])
+    return {"frequency_hz": r["frequency_hz"], "damping_ratio": r["damping_ratio"],
+            "mode": r["dominant"]}  # fmt: skip
+
+
+def body_modes(mode_records: list[dict]) -> dict[str, float | None]:
+    """Frequencies [Hz] of the carbody lower sway, upper sway and yaw modes.
+
+    Keyed as :data:`~railjax.paper.BODY_MODES`: the least-damped mode of each label, ``None``
+    where there is none.
+
+    Example:
+        >>> body_modes([{"frequency_hz": 0.78, "damping_ratio": 0.1, "dominant": "carbody yaw"}])
+        {'lower_sway': None, 'upper_sway': None, 'yaw': 0.78}
+    """
+    out: dict[str, float | None] = {}
+    for key, label in BODY_MODES.items():
+        cand = [r for r in mode_records if r["dominant"] == label]
+        out[key] = min(cand, key=lambda r: r["damping_ratio"])["frequency_hz"] if cand else None
+    return out
+
+
+def critical_points(qn2: dict, *, bands: bool = True) -> dict[str, dict[str, str | None]]:
+    """The floor point with the highest value of each statistic at each speed.
+
+    Args:
+        qn2: ``{speed: {point: {stat: band}}}`` (bands: the medians compare) or, with
+            ``bands=False``, ``{speed: {point: {stat: value}}}`` (the paper's Table 2).
+        bands: whether ``qn2`` holds bands (``True``) or plain values [m/s^2].
+
+    Returns:
+        ``{speed: {stat: point}}``; ``None`` where a median is missing.
+
+    Example:
+        >>> critical_points(PAPER_TABLE2["QN2"], bands=False)["200"]
+        {'max': 'rear', 'rms': 'front'}
+    """
+    out: dict[str, dict[str, str | None]] = {}
+    for v, by_point in qn2.items():
+        out[v] = {}
+        for s in STATISTICS:
+            vals = {p: by_point[p][s]["median"] if bands else by_point[p][s] for p in POINTS}
+            out[v][s] = None if None in vals.values() else max(POINTS, key=lambda p: vals[p])
+    return out
+
+
 def _variant_effect(var: dict, base: dict, v: str, p: str, s: str, paper: float) -> dict | None:
     """The effect of one sensitivity variant on one cell against the same-seed ``base`` band."""
     b = var["results"][v]["cells"][p][s]
@@ -230,7 +301,15 @@ def _md_intro(report: dict) -> list[str]:
         f"Statistics over the non-diverged seeds: median [5 %, 95 %] (numpy linear percentiles).\n",
         "The paper's values come from one track realisation of unstated length, so each of them "
         f"is one draw from a distribution like the bands below. {provenance} The sensitivity "
-        "runs change one thing at a time and are reported as such.\n",
+        "runs change one thing at a time and are reported as such."
+        + (
+            f" A second preset, `{report['validation']['presets']['identified']['preset']}`, "
+            'runs beside it in the section "Identified preset (validation)"; every other '
+            "section is the reference's."
+            if report.get("validation")
+            else ""
+        )
+        + "\n",
     ]
 
 
@@ -490,6 +569,171 @@ def _md_discussion(report: dict) -> list[str]:
     return out
 
 
+def _hz(x) -> str:
+    return "-" if x is None else f"{x:.3f}"
+
+
+def _yes(x) -> str:
+    return "-" if x is None else ("yes" if x else "no")
+
+
+def _point(p) -> str:
+    return "-" if p is None else POINT_NAMES[p]
+
+
+def _wheelsets(blk: dict) -> str:
+    u = blk["wheelset_max_u_mm_200"]
+    return ", ".join(f"{_f(m, 2)} ({_f(q, 2)})" for m, q in zip(u["median"], u["p95"], strict=True))
+
+
+def _lead(blk: dict) -> str:
+    la = blk["leading_above_trailing"]
+    return "-" if la is None else f"bogie 1 {_yes(la[0])}, bogie 2 {_yes(la[1])}"
+
+
+def _md_validation_head(val: dict) -> list[str]:
+    a, b = val["presets"]["as_read"], val["presets"]["identified"]
+    scale = b["scenario"].get("alignment_scale")
+    scen = (
+        f"QN1 and QN2 sigma x alignment_scale = {scale:.4g} "
+        f"({b['sigmas_mm']['QN1']:.3f} and {b['sigmas_mm']['QN2']:.3f} mm in the D1 band)"
+        if scale is not None
+        else "the quality levels' sigmas unscaled"
+    )
+    changed = ", ".join(b["changed_from_reference"]) or "no value"
+    head, _, body = val["note"].partition(": ")
+    return [
+        "## Identified preset (validation)\n",
+        f"Preset `{b['preset']}` ({changed} changed from `{a['preset']}`) with its scenario: "
+        f"{scen}, synthesised band {b['lambda_band_m'][0]:g}-{b['lambda_band_m'][1]:g} m, over "
+        f"the same {val['n_seeds']} seeds x {val['length_m']:g} m, qualities and speeds as the "
+        f"reference (no sensitivity runs). The reference (as-read preset `{a['preset']}`) is "
+        "the rest of this report.\n",
+        f"**{head}.** {body[:1].upper()}{body[1:]}.\n",
+    ]
+
+
+def _md_validation_table2(a: dict, b: dict) -> list[str]:
+    out = [
+        "### QN2 Table 2 (fitted) [m/s²]\n",
+        "Median [p5, p95] over the seeds; `*` marks a paper value outside the band.\n",
+        f"| speed | quantity | point | paper | {a['preset']} (as read) | {b['preset']} |",
+        "|---|---|---|---|---|---|",
+    ]
+    ca = {(c["speed"], c["point"], c["statistic"]): c for c in a["comparison"]}
+    cb = {(c["speed"], c["point"], c["statistic"]): c for c in b["comparison"]}
+    for v in PAPER_TABLE2["QN2"]:
+        for s in STATISTICS:
+            for p in POINTS:
+                x, y = ca[(v, p, s)], cb[(v, p, s)]
+                ba = _bandstr(a["acceleration"]["QN2"][v][p][s]) + ("" if x["inside"] else " *")
+                bb = _bandstr(b["acceleration"]["QN2"][v][p][s]) + ("" if y["inside"] else " *")
+                out.append(
+                    f"| {v} km/h | {_stat_name(s)} | {POINT_NAMES[p]} | {x['paper']:.2f} | "
+                    f"{ba} | {bb} |"
+                )
+    n = len(a["comparison"])
+    out.append(
+        f"\nPaper values inside the 5-95 % band: {a['n_inside']} of {n} (as read), "
+        f"{b['n_inside']} of {n} (identified).\n"
+    )
+    return out
+
+
+def _md_validation_200(a: dict, b: dict, paper: dict) -> list[str]:
+    v200 = speed_key(SPEEDS_KMH[-1])
+    lim = f"{PAPER_U_LIMIT_MM:g}"
+    out = [
+        f"### Wheelsets, hunting line and carbody modes at {v200} km/h (QN2)\n",
+        f"Max |u| per wheelset [mm], median (p95); the paper: below {lim} mm (fitted), the "
+        "leading wheelset of each bogie (1, 3) above the trailing one (2, 4). Frequencies [Hz] "
+        "of the linearised car (its modal analysis, as in the modes section): the hunting line is "
+        "the least-damped bogie or wheelset mode (fitted to the paper's "
+        f"{PAPER_HUNTING_HZ:g} Hz); the carbody modes are not fitted.\n",
+        f"| quantity | paper | {a['preset']} (as read) | {b['preset']} |",
+        "|---|---|---|---|",
+        f"| max \\|u\\| wheelsets 1-4 [mm] | < {lim} | {_wheelsets(a)} | {_wheelsets(b)} |",
+        f"| every median below {lim} mm (every p95) | yes | {_yes(a['u_below_limit'])} "
+        f"({_yes(a['u_p95_below_limit'])}) | {_yes(b['u_below_limit'])} "
+        f"({_yes(b['u_p95_below_limit'])}) |",
+        f"| leading above trailing (medians) | yes | {_lead(a)} | {_lead(b)} |",
+        f"| hunting line [Hz] | about {PAPER_HUNTING_HZ:g} | "
+        f"{_hz(a['hunting_200']['frequency_hz'])} | {_hz(b['hunting_200']['frequency_hz'])} |",
+    ]
+    for k, label in BODY_MODES.items():
+        out.append(
+            f"| {label} [Hz] | {paper['body_modes_hz'][k]:g} | {_hz(a['body_modes_200'][k])} | "
+            f"{_hz(b['body_modes_200'][k])} |"
+        )
+    return out + [""]
+
+
+def _md_validation_points(a: dict, b: dict, paper: dict) -> list[str]:
+    text = paper["critical_points_text"]
+    out = [
+        "### Critical points (not fitted)\n",
+        "The floor point with the highest median of each statistic, QN2. The paper's text: "
+        f"above the {text['100']} bogie at 100 km/h, above the {text['200']} bogie at 200 "
+        "km/h.\n",
+        f"| speed | statistic | paper (text) | paper (Table 2) | {a['preset']} (as read) | "
+        f"{b['preset']} |",
+        "|---|---|---|---|---|---|",
+    ]
+    for v in PAPER_TABLE2["QN2"]:
+        for s in STATISTICS:
+            out.append(
+                f"| {v} km/h | {_stat_name(s)} | {_point(text.get(v))} | "
+                f"{_point(paper['critical_points_table'][v][s])} | "
+                f"{_point(a['critical_points'][v][s])} | {_point(b['critical_points'][v][s])} |"
+            )
+    return out + [""]
+
+
+def _md_validation_qn1(a: dict, b: dict) -> list[str]:
+    out = [
+        "### QN1 track (not fitted) [m/s²]\n",
+        f"| speed | quantity | point | {a['preset']} (as read) | {b['preset']} |",
+        "|---|---|---|---|---|",
+    ]
+    for v in a["acceleration"]["QN1"]:
+        for s in STATISTICS:
+            for p in POINTS:
+                out.append(
+                    f"| {v} km/h | {_stat_name(s)} | {POINT_NAMES[p]} | "
+                    f"{_bandstr(a['acceleration']['QN1'][v][p][s])} | "
+                    f"{_bandstr(b['acceleration']['QN1'][v][p][s])} |"
+                )
+    fails = [
+        f"{blk['preset']} {q} {v} km/h: {n}"
+        for blk in (a, b)
+        for q, by_v in blk["n_failed"].items()
+        for v, n in by_v.items()
+        if n
+    ]
+    out.append(f"\nDiverged members (left out of the bands): {'; '.join(fails) or 'none'}.\n")
+    return out
+
+
+def _md_validation(val: dict) -> list[str]:
+    a, b = val["presets"]["as_read"], val["presets"]["identified"]
+    return [
+        *_md_validation_head(val),
+        *_md_validation_table2(a, b),
+        *_md_validation_200(a, b, val["paper"]),
+        *_md_validation_points(a, b, val["paper"]),
+        *_md_validation_qn1(a, b),
+    ]
+
+
+def render_validation_markdown(report: dict) -> str:
+    """The section "Identified preset (validation)" of ``report.md`` (empty without it).
+
+    Reads ``report["validation"]`` (:func:`railjax.paper.validation_report`).
+    """
+    val = report.get("validation")
+    return "\n".join(_md_validation(val)) if val else ""
+
+
 def render_markdown(report: dict) -> str:
     """The report as Markdown (the tables beside the paper and the discussion)."""
     lines = [
@@ -501,6 +745,8 @@ def render_markdown(report: dict) -> str:
         *_md_claim(report),
         *_md_modes(report),
     ]
+    if report.get("validation"):
+        lines += _md_validation(report["validation"])
     if report.get("sensitivity"):
         lines += _md_sensitivity(report["sensitivity"])
     lines += _md_discussion(report)

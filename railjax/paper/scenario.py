@@ -13,11 +13,17 @@ from railjax.engine import POINTS
 __all__ = [
     "DEFAULT_LENGTH_M",
     "DEFAULT_N_SEEDS",
+    "BODY_MODES",
     "DX_M",
+    "IDENTIFIED_PRESET",
     "MODE_MAX_HZ",
+    "PAPER_BODY_MODES_HZ",
     "PAPER_CLAIM",
+    "PAPER_CRITICAL_POINTS",
+    "PAPER_HUNTING_HZ",
     "PAPER_SOURCE",
     "PAPER_TABLE2",
+    "PAPER_U_LIMIT_MM",
     "POINTS",
     "POINT_NAMES",
     "PRESET",
@@ -36,6 +42,10 @@ __all__ = [
 ]
 
 PRESET = "dumitriu2016"
+"""The reference car as the paper states it (the as-read preset: the report's reference)."""
+IDENTIFIED_PRESET = "dumitriu2016-identified"
+"""The car and track scenario fitted to the paper's observables (:mod:`railjax.identify`), run
+beside the reference in the report's validation section."""
 QUALITIES = ("QN1", "QN2")
 SPEEDS_KMH = (100.0, 200.0)
 VMAX_KMH = 200.0
@@ -78,6 +88,24 @@ PAPER_SOURCE = (
     "Transport Problems 11(2), 2016, Table 2"
 )
 PAPER_CLAIM = "the vibration level is lower at the carbody centre than above the bogies"
+
+# The paper's text beside Table 2, QN2 at 200 km/h (spec `reference-results.md`, "The paper's
+# text"): observables the validation section compares both presets with.
+PAPER_U_LIMIT_MM = 6.0
+"""The paper: maximum lateral wheelset displacements below 6 mm at 200 km/h [mm]."""
+PAPER_HUNTING_HZ = 3.6
+"""The paper: wheelset hunting line in the floor spectra at 200 km/h, "about" [Hz]."""
+PAPER_BODY_MODES_HZ = {"lower_sway": 0.46, "upper_sway": 1.212, "yaw": 0.78}
+"""The paper: carbody lower sway, upper sway and yaw lines of the floor spectra at 200 km/h [Hz]."""
+BODY_MODES = {
+    "lower_sway": "carbody lower sway",
+    "upper_sway": "carbody upper sway",
+    "yaw": "carbody yaw",
+}
+"""The mode labels (:func:`railjax.modes.label_mode`) of :data:`PAPER_BODY_MODES_HZ`'s lines."""
+PAPER_CRITICAL_POINTS = {"100": "rear", "200": "front"}
+"""The paper's text: the floor point with the highest vibration level at each speed [km/h]
+(above the rear bogie at 100 km/h, above the front bogie at 200 km/h)."""
 
 
 def speed_key(speed_kmh: float) -> str:

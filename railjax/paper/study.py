@@ -11,7 +11,12 @@
    behaviour per member), then :func:`assemble_report`: the report dict (Table-2 bands,
    comparison, claim, peaks, modes, comfort and safety bands, settings), see
    :mod:`railjax.paper.report`;
-4. optionally :func:`sensitivity_study`: QN2, both speeds, the first seeds of the same
+4. with a second preset (by default :data:`~railjax.paper.IDENTIFIED_PRESET` beside the
+   as-read reference), :func:`validation_sweep` and :func:`validation_report`: that preset's car
+   and track scenario (:func:`railjax.params.preset_scenario`) over the same qualities, speeds
+   and seeds, and its modes, side by side with the reference (``report["validation"]``); nothing
+   is refitted;
+5. optionally :func:`sensitivity_study`: QN2, both speeds, the first seeds of the same
    realisations, one :class:`Variant` (one change) at a time, against the reference on those
    seeds;
 
@@ -39,13 +44,25 @@ from railjax.checkpoint import remove_checkpoint
 from railjax.modes import find_critical_speed, modes_vs_speed
 from railjax.options import ModelOptions
 from railjax.paper.figures import write_figures
-from railjax.paper.report import check_claim, compare_with_paper, render_markdown
+from railjax.paper.report import (
+    body_modes,
+    check_claim,
+    compare_with_paper,
+    critical_points,
+    hunting_line,
+    render_markdown,
+)
 from railjax.paper.scenario import (
     DX_M,
+    IDENTIFIED_PRESET,
     MODE_MAX_HZ,
+    PAPER_BODY_MODES_HZ,
     PAPER_CLAIM,
+    PAPER_CRITICAL_POINTS,
+    PAPER_HUNTING_HZ,
     PAPER_SOURCE,
     PAPER_TABLE2,
+    PAPER_U_LIMIT_MM,
     POINTS,
     PRESET,
     QUALITIES,
@@ -59,11 +76,11 @@ from railjax.paper.scenario import (
     speed_key,
     study_size,
 )
-from railjax.params import VehicleParams, load_preset, to_dict, with_values
+from railjax.params import VehicleParams, load_preset, preset_scenario, to_dict, with_values
 from railjax.plan import check_spectrum_length
 from railjax.results import save_dataset, summarise, sweep_to_dataset
 from railjax.stats import finite_members, percentile_band
-from railjax.track import D1_BAND_M
+from railjax.track import D1_BAND_M, quality_sigma
 
 __all__ = [
     "VARIANTS",
@@ -78,6 +95,8 @@ __all__ = [
     "run_paper_study",
     "run_study",
     "sensitivity_study",
+    "validation_report",
+    "validation_sweep",
     "write_outputs",
 ]
 
@@ -103,6 +122,12 @@ class StudyConfig:
         checkpoint: directory that keeps the finished chunks of every sweep of the study (one
             :mod:`railjax.checkpoint` per sweep inside it), so that a killed study resumes;
             ``None``: none.
+        identified: name or file of a second preset run beside the reference for the
+            validation section (its vehicle values and its ``"scenario"``); ``None``: none.
+        identified_params: that preset's vehicle parameters.
+        identified_scenario: that preset's scenario (:func:`railjax.params.preset_scenario`:
+            ``alignment_scale`` [1], ``lambda_min_m``, ``lambda_max_m`` [m]; absent keys keep
+            the reference sweep's settings).
     """
 
     n_seeds: int
@@ -114,6 +139,11 @@ class StudyConfig:
     small: bool = False
     figures: bool = True
     checkpoint: Path | None = None
+    identified: str | None = None
+    identified_params: VehicleParams | None = dataclasses.field(
+        default=None, repr=False, compare=False
+    )
+    identified_scenario: dict[str, float] = dataclasses.field(default_factory=dict, compare=False)
 
     @classmethod
     def make(
@@ -128,11 +158,17 @@ class StudyConfig:
         small: bool = False,
         figures: bool = True,
         checkpoint: str | os.PathLike | None = None,
+        identified: str | os.PathLike | bool | None = True,
     ) -> StudyConfig:
         """The configuration with the default or small size (see :func:`run_paper_study`).
 
+        ``identified=True`` runs :data:`~railjax.paper.IDENTIFIED_PRESET` beside the reference
+        when the study's car is the as-read preset (``params`` not given), nothing otherwise;
+        a name or file runs that preset; ``False`` or ``None``: none.
+
         Raises:
             railjax.engine.ConfigError: ``n_seeds < 1`` or ``length_m <= 0``.
+            railjax.errors.PresetError: the ``identified`` preset or its scenario is unusable.
 
         Example:
             >>> import railjax; _ = railjax.configure()
@@ -146,10 +182,40 @@ class StudyConfig:
             raise engine.ConfigError(f"n_seeds must be at least 1, got {n_seeds}")
         if not (math.isfinite(length_m) and length_m > 0):
             raise engine.ConfigError(f"length_m must be positive, got {length_m:g}")
+        if identified is True:
+            identified = IDENTIFIED_PRESET if params is None else None
+        elif identified is False:
+            identified = None
         params = load_preset(PRESET) if params is None else params
         ckpt = None if checkpoint is None else Path(checkpoint)
+        id_params, scenario = None, {}
+        if identified is not None:
+            # A path stays a path: a plain shipped name means the shipped preset (load_preset).
+            identified = identified if isinstance(identified, str) else os.fspath(identified)
+            id_params, scenario = load_preset(identified), preset_scenario(identified)
         return cls(
-            n_seeds, length_m, params, str(preset), sensitivity, progress, small, figures, ckpt
+            n_seeds, length_m, params, str(preset), sensitivity, progress, small, figures, ckpt,
+            identified, id_params, scenario,
+        )  # fmt: skip
+
+    @property
+    def identified_sigmas_m(self) -> tuple[float, ...]:
+        """D1-band sigma of each quality of the identified run [m].
+
+        The level's sigma times ``alignment_scale``: the factor was fitted on QN2 and stands for
+        how the paper imposed a quality level (spec `reference-results.md`), so QN1 gets it too.
+        """
+        scale = self.identified_scenario.get("alignment_scale", 1.0)
+        return tuple(quality_sigma(q, VMAX_KMH) * scale for q in QUALITIES)
+
+    @property
+    def identified_track(self) -> engine.TrackSpec:
+        """Track synthesis of the identified run: the reference's, with the scenario's band."""
+        sc = self.identified_scenario
+        return engine.TrackSpec(
+            dx_m=DX_M,
+            lambda_min_m=sc.get("lambda_min_m", SYNTHESIS_BAND_M[0]),
+            lambda_max_m=sc.get("lambda_max_m", SYNTHESIS_BAND_M[1]),
         )
 
     @property
@@ -219,6 +285,34 @@ def reference_sweep(cfg: StudyConfig) -> engine.SweepResult:
         chunk_size=CHUNK_SIZE,
         **cfg.sweep_checkpoint("reference"),
     )
+
+
+def validation_sweep(cfg: StudyConfig) -> engine.SweepResult:
+    """The identified preset over the reference's qualities, speeds and seeds (metrics only).
+
+    Its scenario is applied: each quality's D1 sigma times ``alignment_scale``
+    (:attr:`StudyConfig.identified_sigmas_m`) and the synthesised band
+    (:attr:`StudyConfig.identified_track`); the same seeds give the same random phases, so the
+    two runs differ by the car, the amplitude and the band only. The result is labelled with the
+    quality names (``"QN1"``, ``"QN2"``) whose sigmas it scaled.
+    """
+    cfg.log(
+        f"paper: validation sweep of {cfg.identified}, {len(QUALITIES)} x {len(SPEEDS_KMH)} x "
+        f"{cfg.n_seeds} seeds x {cfg.length_m:g} m"
+    )
+    res = engine.sweep(
+        cfg.identified_params,
+        speeds_kmh=SPEEDS_KMH,
+        sigmas_m=cfg.identified_sigmas_m,
+        n_seeds=cfg.n_seeds,
+        config=engine.RunConfig(length_m=cfg.length_m),
+        track=cfg.identified_track,
+        progress=cfg.progress,
+        chunk_size=CHUNK_SIZE,
+        **cfg.sweep_checkpoint("identified"),
+    )
+    settings = {**res.settings, "qualities": list(QUALITIES), "vmax_kmh": VMAX_KMH}
+    return dataclasses.replace(res, qualities=QUALITIES, settings=settings)
 
 
 def modal_analysis(params: VehicleParams, speeds_kmh=SPEEDS_KMH) -> tuple[dict, dict]:
@@ -384,11 +478,118 @@ def assemble_report(
             "note": "one track realisation of unstated length",
         },
         "sensitivity": None,
+        "validation": None,
         "settings": _settings(cfg, result),
     }
 
 
-# --- step 4: sensitivity --------------------------------------------------------------------
+# --- step 4: the identified preset beside the reference -------------------------------------
+
+VALIDATION_NOTE = (
+    "Nothing in this section was refitted: both presets are run as they are; the identified "
+    "preset's values were fitted once, beforehand, by railjax identify to the QN2 Table 2, the "
+    "3.6 Hz hunting line and |u| < 6 mm at 200 km/h (so those rows show the quality of that fit), "
+    "while the QN1 results, the critical points and the carbody mode frequencies were not fitted "
+    "(validation)"
+)
+"""What the validation section is (written into the report)."""
+
+
+def _preset_block(
+    preset: str,
+    params: VehicleParams,
+    runs: dict,
+    modes_by_speed: dict,
+    crit: dict,
+    sigmas_m,
+    band_m,
+    scenario: dict,
+) -> dict:
+    """The side-by-side quantities of one preset from its per-run summaries and its modes."""
+    acc = runs["acceleration"]
+    comparison = compare_with_paper(acc)
+    u = runs["wheelset_max_u_mm"]["QN2"][speed_key(VMAX_KMH)]
+    med = u["median"]
+    known = None not in med
+    ref = to_dict(load_preset(PRESET))
+    values = to_dict(params)
+    changed = sorted(n for n, v in values.items() if v != ref[n])
+    return {
+        "preset": preset,
+        "changed_from_reference": {n: values[n] for n in changed},
+        "scenario": dict(scenario),
+        "sigmas_mm": {q: float(s) * 1e3 for q, s in zip(QUALITIES, sigmas_m, strict=True)},
+        "lambda_band_m": [float(band_m[0]), float(band_m[1])],
+        "acceleration": acc,
+        "comparison": comparison,
+        "n_inside": int(sum(c["inside"] for c in comparison)),
+        "wheelset_max_u_mm_200": u,
+        # The paper's Fig. 4/5 statements on the seed medians (wheelsets 1, 2: front bogie;
+        # 1 and 3 lead): spec reference-results.md, "The paper's text".
+        "u_below_limit": bool(max(med) < PAPER_U_LIMIT_MM) if known else None,
+        "u_p95_below_limit": bool(max(u["p95"]) < PAPER_U_LIMIT_MM) if None not in u["p95"]
+        else None,
+        "leading_above_trailing": [bool(med[0] > med[1]), bool(med[2] > med[3])] if known
+        else None,
+        "hunting_200": hunting_line(modes_by_speed[speed_key(VMAX_KMH)]),
+        "body_modes_200": body_modes(modes_by_speed[speed_key(VMAX_KMH)]),
+        "critical_points": critical_points(acc["QN2"]),
+        "critical_speed_kmh": crit["speed_kmh"],
+        "n_failed": runs["n_failed"],
+        "n_flange_contact": runs["n_flange_contact"],
+    }  # fmt: skip
+
+
+def validation_report(
+    cfg: StudyConfig, report: dict, result, id_result, id_modes: dict, id_crit: dict
+) -> dict:
+    """``report["validation"]``: the reference (``report``) and the identified run side by side.
+
+    Args:
+        cfg: the study's configuration (``cfg.identified`` names the second preset).
+        report: the reference's report dict (:func:`assemble_report`).
+        result: the reference sweep.
+        id_result: :func:`validation_sweep`'s result.
+        id_modes: the identified car's modes by speed (:func:`modal_analysis`).
+        id_crit: the identified car's linear critical speed (:func:`modal_analysis`).
+
+    Returns:
+        ``{"note", "n_seeds", "seeds", "length_m", "fitted", "paper": {...}, "presets":
+        {"as_read": block, "identified": block}}``, each block as documented in
+        :mod:`railjax.paper` (Table 2 bands and comparison, |u| per wheelset at 200 km/h QN2,
+        hunting line and carbody modes at 200 km/h, critical points, the QN1 bands).
+    """
+    st = result.settings
+    as_read = _preset_block(
+        cfg.preset, cfg.params, report, report["modes"], report["critical_mode"],
+        result.sigmas_m, (st["lambda_min_m"], st["lambda_max_m"]), {},
+    )  # fmt: skip
+    runs = _by_run(summarise(id_result), id_modes)
+    ist = id_result.settings
+    identified = _preset_block(
+        cfg.identified, cfg.identified_params, runs, id_modes, id_crit, id_result.sigmas_m,
+        (ist["lambda_min_m"], ist["lambda_max_m"]), cfg.identified_scenario,
+    )  # fmt: skip
+    identified["step_m"] = id_result.plan.step_m
+    return {
+        "note": VALIDATION_NOTE,
+        "n_seeds": cfg.n_seeds,
+        "seeds": [int(s) for s in id_result.seeds],
+        "length_m": cfg.length_m,
+        "fitted": ["QN2 Table 2", "hunting line at 200 km/h", "|u| < 6 mm at 200 km/h"],
+        "paper": {
+            "table2": PAPER_TABLE2["QN2"],
+            "u_limit_mm": PAPER_U_LIMIT_MM,
+            "hunting_hz": PAPER_HUNTING_HZ,
+            "body_modes_hz": PAPER_BODY_MODES_HZ,
+            "critical_points_text": PAPER_CRITICAL_POINTS,
+            "critical_points_table": critical_points(PAPER_TABLE2["QN2"], bands=False),
+        },
+        "presets": {"as_read": as_read, "identified": identified},
+    }
+
+
+# --- step 5: sensitivity --------------------------------------------------------------------
 
 
 @dataclasses.dataclass(frozen=True)
@@ -587,11 +788,13 @@ def write_outputs(
     report: dict,
     clock: _Clock,
     assessment: SweepAssessment | None = None,
+    validation_result=None,
 ) -> dict:
     """Write ``results.nc``, the figures, ``report.md`` and ``report.json``; return the report.
 
     The returned report is the strict-JSON form written to ``report.json``, with ``timing_s``
-    and ``files`` added; ``results.nc`` holds the per-member ``assessment`` when given.
+    and ``files`` added; ``results.nc`` holds the per-member ``assessment`` when given, and
+    ``results-identified.nc`` the :func:`validation_sweep` when given (metrics only).
     """
     files = {
         "report_md": str(out_dir / "report.md"),
@@ -602,6 +805,12 @@ def write_outputs(
         save_dataset(
             sweep_to_dataset(result, cfg.params, assessment=assessment), out_dir / "results.nc"
         )
+        if validation_result is not None:
+            files["results_identified_nc"] = str(out_dir / "results-identified.nc")
+            save_dataset(
+                sweep_to_dataset(validation_result, cfg.identified_params),
+                out_dir / "results-identified.nc",
+            )
         if cfg.figures:
             files.update(write_figures(result, report, cfg.params, out_dir))
     clock.seconds["total_s"] = time.perf_counter() - clock.start
@@ -620,9 +829,10 @@ def check_study(cfg: StudyConfig) -> None:
     """Refuse a study that cannot run, before anything is allocated or written.
 
     The reference sweep's evaluated length must give spectra
-    (:func:`railjax.plan.check_spectrum_length`), and its chunks plus every member's series and
-    metrics must fit in the memory limit, the reference and sensitivity runs within the work
-    limits (:mod:`railjax.resources`).
+    (:func:`railjax.plan.check_spectrum_length`), the identified run's synthesised band must
+    suit the track grid and length, and the reference's chunks plus every member's series and
+    metrics must fit in the memory limit, the reference, validation and sensitivity runs within
+    the work limits (:mod:`railjax.resources`).
 
     Raises:
         railjax.engine.ConfigError: too short; :class:`railjax.errors.ResourceError` too large.
@@ -632,6 +842,11 @@ def check_study(cfg: StudyConfig) -> None:
     check_spectrum_length(plan, SPEEDS_KMH, name=resources.spell("length_m", "--length-m"))
     n_ref = len(QUALITIES) * len(SPEEDS_KMH) * cfg.n_seeds
     n_sens = len(VARIANTS) * len(SPEEDS_KMH) * cfg.sensitivity_seeds if cfg.sensitivity else 0
+    extra = n_sens * plan.n_steps
+    if cfg.identified is not None:
+        id_plan = engine.make_plan(engine.RunConfig(length_m=cfg.length_m), cfg.identified_params,
+                                   SPEEDS_KMH)  # fmt: skip
+        extra += len(QUALITIES) * len(SPEEDS_KMH) * cfg.n_seeds * id_plan.n_steps
     n_dev = jax.local_device_count()
     resources.check_run(
         plan,
@@ -639,11 +854,13 @@ def check_study(cfg: StudyConfig) -> None:
         n_members=n_ref,
         chunk=-(-min(CHUNK_SIZE, n_ref) // n_dev) * n_dev,
         dx_m=DX_M,
-        extra_steps=n_sens * plan.n_steps,
+        extra_steps=extra,
         hint=resources.spell(
             "use fewer n_seeds or a shorter length_m", "use fewer --seeds or a shorter --length-m"
         ),
     )
+    if cfg.identified is not None:  # its band against the track grid and length
+        cfg.identified_track.validate(plan.track_length_m, config.lead_in_m)
 
 
 def run_study(cfg: StudyConfig, out_dir: str | os.PathLike = "report") -> dict:
@@ -667,10 +884,19 @@ def run_study(cfg: StudyConfig, out_dir: str | os.PathLike = "report") -> dict:
     with clock.step("assessment_s"):
         assessment = assess_reference(cfg, result)
     report = assemble_report(cfg, result, modes_by_speed, crit, assessment)
+    id_result = None
+    if cfg.identified is not None:
+        with clock.step("validation_s"):
+            id_result = validation_sweep(cfg)
+            cfg.log(f"paper: modal analysis of {cfg.identified}")
+            id_modes, id_crit = modal_analysis(cfg.identified_params)
+            report["validation"] = validation_report(
+                cfg, report, result, id_result, id_modes, id_crit
+            )
     if cfg.sensitivity:
         with clock.step("sensitivity_s"):
             report["sensitivity"] = sensitivity_study(cfg, result.metrics)
-    report = write_outputs(cfg, out_dir, result, report, clock, assessment)
+    report = write_outputs(cfg, out_dir, result, report, clock, assessment, id_result)
     cfg.remove_checkpoint()  # the files are written: the chunks are no longer needed
     return report
 
@@ -687,6 +913,7 @@ def run_paper_study(
     small: bool = False,
     figures: bool = True,
     checkpoint: str | os.PathLike | None = None,
+    identified: str | os.PathLike | bool | None = True,
 ) -> dict:
     """Run the paper's scenario as a Monte Carlo and write the report files.
 
@@ -707,6 +934,13 @@ def run_paper_study(
             arguments after a kill, the study loads them and computes the rest: ``results.nc``
             is bitwise that of an uninterrupted study (``report.json`` differs only in its
             timings). Deleted once the files are written. ``None``: no checkpoint.
+        identified: a second preset run beside the reference, its scenario applied
+            (:func:`railjax.params.preset_scenario`), over the same qualities, speeds and seeds
+            (no sensitivity runs), for the report's section "Identified preset (validation)"
+            (``report["validation"]``) and ``results-identified.nc``. ``True`` (default):
+            :data:`~railjax.paper.IDENTIFIED_PRESET` when ``params`` is not given (the study
+            runs the as-read preset), none when it is; a name or file: that preset; ``False``
+            or ``None``: none (the reference alone, as before the identified preset existed).
 
     Returns:
         The report dict (also written to ``report.json``; see :mod:`railjax.paper`), with
@@ -728,5 +962,6 @@ def run_paper_study(
         small=small,
         figures=figures,
         checkpoint=checkpoint,
+        identified=identified,
     )
     return run_study(cfg, out_dir)
