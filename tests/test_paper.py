@@ -246,7 +246,22 @@ def test_study_config_chooses_the_second_preset(tmp_path):
     cfg = paper.StudyConfig.make(small=True, identified=path)
     assert cfg.identified == str(path) and cfg.identified_scenario == {"alignment_scale": 0.5}
     assert cfg.identified_sigmas_m == pytest.approx((0.4e-3, 0.55e-3), rel=1e-12)
+    # No band in the scenario: the reference's synthesised band.
     assert (cfg.identified_track.lambda_min_m, cfg.identified_track.lambda_max_m) == (1.0, 120.0)
+    band = {"lambda_min_m": {"value": 2.0, "unit": "m"}, "lambda_max_m": {"value": 60, "unit": "m"}}
+    doc["scenario"] = band
+    path.write_text(json.dumps(doc))
+    cfg = paper.StudyConfig.make(small=True, identified=path)
+    assert (cfg.identified_track.lambda_min_m, cfg.identified_track.lambda_max_m) == (2.0, 60.0)
+    assert cfg.identified_sigmas_m == pytest.approx((0.8e-3, 1.1e-3), rel=1e-12)
+    paper.check_study(cfg)
+    # A band the synthesis cannot scale to a quality level is refused before anything runs.
+    band["lambda_min_m"]["value"] = 30.0
+    band["lambda_max_m"]["value"] = 100.0
+    path.write_text(json.dumps(doc))
+    cfg = paper.StudyConfig.make(small=True, identified=path)
+    with pytest.raises(PresetError, match="scenario: wavelength band 30-100 m does not overlap"):
+        paper.check_study(cfg)
     doc["scenario"] = {"alignment_scale": {"value": 50.0, "unit": "1"}}
     path.write_text(json.dumps(doc))
     with pytest.raises(PresetError, match="alignment_scale"):

@@ -41,7 +41,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         description=(
             "Reproduce the published study (reference car, QN1/QN2 track for 200 km/h, 100 and "
             "200 km/h) over many track realisations; report the median and 5-95 % band of each "
-            "Table-2 cell beside the paper's value, the modes, the spectra and sensitivity runs."
+            "Table-2 cell beside the paper's value, the modes, the spectra and sensitivity runs. "
+            "By default the preset dumitriu2016 as read is the reference, and "
+            "dumitriu2016-identified (fitted to the paper's observables) runs beside it with its "
+            "track scenario, same seeds, in the section 'Identified preset (validation)' "
+            "(nothing refitted); --preset, --set or --no-identified study one car alone."
         ),
     )
     p.add_argument(
@@ -59,7 +63,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     add_vehicle_arguments(
         p, preset_default=None,
         preset_help="parameter preset: a shipped name or a JSON file written by --out of "
-        "railjax tune or railjax.save_preset; naming one runs that car alone (default: "
+        "railjax tune or railjax.save_preset; naming one runs that car alone, its vehicle values "
+        "on the standard track (default: "
         "dumitriu2016 as read, the report's reference, and dumitriu2016-identified beside it "
         "with its track scenario in the section 'Identified preset (validation)')",
     )  # fmt: skip

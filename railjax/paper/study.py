@@ -41,6 +41,7 @@ import numpy as np
 from railjax import engine, jsonio, resources, safeio, spectra
 from railjax.assessment import SweepAssessment, assess_sweep
 from railjax.checkpoint import remove_checkpoint
+from railjax.errors import PresetError
 from railjax.modes import find_critical_speed, modes_vs_speed
 from railjax.options import ModelOptions
 from railjax.paper.figures import write_figures
@@ -80,7 +81,7 @@ from railjax.params import VehicleParams, load_preset, preset_scenario, to_dict,
 from railjax.plan import check_spectrum_length
 from railjax.results import save_dataset, summarise, sweep_to_dataset
 from railjax.stats import finite_members, percentile_band
-from railjax.track import D1_BAND_M, quality_sigma
+from railjax.track import D1_BAND_M, TrackError, quality_sigma
 
 __all__ = [
     "VARIANTS",
@@ -190,9 +191,10 @@ class StudyConfig:
         ckpt = None if checkpoint is None else Path(checkpoint)
         id_params, scenario = None, {}
         if identified is not None:
-            # A path stays a path: a plain shipped name means the shipped preset (load_preset).
-            identified = identified if isinstance(identified, str) else os.fspath(identified)
+            # Loaded as given (a Path stays a file even if it reads like a shipped name), kept as
+            # text for the report.
             id_params, scenario = load_preset(identified), preset_scenario(identified)
+            identified = os.fspath(identified)
         return cls(
             n_seeds, length_m, params, str(preset), sensitivity, progress, small, figures, ckpt,
             identified, id_params, scenario,
@@ -486,11 +488,11 @@ def assemble_report(
 # --- step 4: the identified preset beside the reference -------------------------------------
 
 VALIDATION_NOTE = (
-    "Nothing in this section was refitted: both presets are run as they are; the identified "
-    "preset's values were fitted once, beforehand, by railjax identify to the QN2 Table 2, the "
-    "3.6 Hz hunting line and |u| < 6 mm at 200 km/h (so those rows show the quality of that fit), "
-    "while the QN1 results, the critical points and the carbody mode frequencies were not fitted "
-    "(validation)"
+    "Nothing in this section was refitted: both presets are run as they are. The identified "
+    "preset's values were fitted once, beforehand (its sources say how: railjax.identify fits "
+    "the QN2 Table 2, the 3.6 Hz hunting line and |u| < 6 mm at 200 km/h), so those rows show "
+    "the quality of that fit; the QN1 results, the critical points and the carbody mode "
+    "frequencies were not fitted (validation)"
 )
 """What the validation section is (written into the report)."""
 
@@ -836,6 +838,7 @@ def check_study(cfg: StudyConfig) -> None:
 
     Raises:
         railjax.engine.ConfigError: too short; :class:`railjax.errors.ResourceError` too large.
+        railjax.errors.PresetError: the identified preset's band does not suit the synthesis.
     """
     config = engine.RunConfig(length_m=cfg.length_m, save_rate_hz=SAVE_RATE_HZ)
     plan = engine.make_plan(config, cfg.params, SPEEDS_KMH)
@@ -860,7 +863,10 @@ def check_study(cfg: StudyConfig) -> None:
         ),
     )
     if cfg.identified is not None:  # its band against the track grid and length
-        cfg.identified_track.validate(plan.track_length_m, config.lead_in_m)
+        try:
+            cfg.identified_track.validate(plan.track_length_m, config.lead_in_m)
+        except TrackError as exc:  # the preset's scenario is at fault: say which preset
+            raise PresetError(cfg.identified, f"scenario: {exc}") from None
 
 
 def run_study(cfg: StudyConfig, out_dir: str | os.PathLike = "report") -> dict:
