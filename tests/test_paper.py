@@ -230,6 +230,26 @@ def test_validation_section_runs_both_presets_side_by_side(study):
     assert paper.render_validation_markdown({"validation": None}) == ""
 
 
+def test_validation_section_renders_failed_members(study):
+    import copy
+
+    report = copy.deepcopy(study[1])
+    b = report["validation"]["presets"]["identified"]
+    none = {"median": None, "p5": None, "p95": None}
+    b["acceleration"]["QN2"]["200"]["front"]["rms"] = none  # every member diverged
+    b["n_failed"]["QN2"]["200"] = paper.SMALL_N_SEEDS
+    b["wheelset_max_u_mm_200"] = {"median": [None] * 4, "p95": [None] * 4}
+    b["u_below_limit"] = b["u_p95_below_limit"] = b["leading_above_trailing"] = None
+    b["hunting_200"] = {"frequency_hz": None, "damping_ratio": None, "mode": None}
+    b["critical_points"]["200"]["rms"] = None
+    b["comparison"] = paper.compare_with_paper(b["acceleration"])
+    md = paper.render_validation_markdown(report)
+    row = next(ln for ln in md.splitlines() if ln.startswith("| 200 km/h | rms | above front"))
+    assert row.endswith("| (all failed) |")
+    assert "| hunting line [Hz] | about 3.6 |" in md and md.count("| - |") >= 2
+    assert f"dumitriu2016-identified QN2 200 km/h: {paper.SMALL_N_SEEDS}" in md
+
+
 def test_study_config_chooses_the_second_preset(tmp_path):
     from railjax.errors import PresetError
     from railjax.params import load_preset

@@ -613,6 +613,11 @@ def _md_validation_head(val: dict) -> list[str]:
     ]
 
 
+def _outside_mark(c: dict) -> str:
+    """`` *`` for a paper value below or above its band (nothing when no member is left)."""
+    return " *" if c["position"] in ("below", "above") else ""
+
+
 def _md_validation_table2(a: dict, b: dict) -> list[str]:
     out = [
         "### QN2 Table 2 (fitted) [m/s²]\n",
@@ -626,8 +631,8 @@ def _md_validation_table2(a: dict, b: dict) -> list[str]:
         for s in STATISTICS:
             for p in POINTS:
                 x, y = ca[(v, p, s)], cb[(v, p, s)]
-                ba = _bandstr(a["acceleration"]["QN2"][v][p][s]) + ("" if x["inside"] else " *")
-                bb = _bandstr(b["acceleration"]["QN2"][v][p][s]) + ("" if y["inside"] else " *")
+                ba = _bandstr(a["acceleration"]["QN2"][v][p][s]) + _outside_mark(x)
+                bb = _bandstr(b["acceleration"]["QN2"][v][p][s]) + _outside_mark(y)
                 out.append(
                     f"| {v} km/h | {_stat_name(s)} | {POINT_NAMES[p]} | {x['paper']:.2f} | "
                     f"{ba} | {bb} |"
