@@ -1,11 +1,13 @@
 """Throughput of railjax sweeps of the full non-linear model against three baselines, one process.
 
-Measured: :func:`railjax.engine.sweep` with its defaults (Polach creep, exact flange, RK4 at
-50 mm, chunks sharded over every host device, tracks synthesised from seeds inside the compiled
-call), ``--seeds`` QN2 tracks x (lead-in + ``--length-m``) at each speed. Baselines on the same
-model and step, all timed in one loop (repeats outside, variants inside, median of
-``--repeats``; every variant returns numpy results, so it has finished), compared in
-trajectory·simulated-second per wall-second:
+Measured: :func:`railjax.engine.sweep` with its defaults (Polach creep, exact flange, RK4,
+chunks sharded over every host device, tracks synthesised from seeds inside the compiled call),
+``--seeds`` QN2 tracks x (lead-in + ``--length-m``) at each speed. Each speed runs its own plan
+with its own step (:func:`railjax.plan.default_step_m`, or ``--step-m``), as the speed groups of
+a sweep over several speeds would run it: one program per speed and variant. Baselines on the
+same model and step as the sweep at that speed, all timed in one loop (repeats outside,
+variants inside, median of ``--repeats``; every variant returns numpy results, so it has
+finished), compared in trajectory·simulated-second per wall-second:
 
 * ``scipy``: :func:`scipy.integrate.solve_ivp` on one track calling the jitted vector field, over
   ``--scipy-length-m`` of the evaluated window from the reference's state there. Per speed each
@@ -31,8 +33,9 @@ compiled vector field by kind, with each kind's measured cost per element.
 
 In the JSON, ``ratio_vs_*`` and ``traj_sim_s_per_s`` are per speed (``{"100": x, "200": x}``,
 km/h); the other speed-dependent scalars (``us_per_traj_step``, ``achieved_gflops``,
-``peak_fraction``, ``compile_s``) are at the highest speed. A trajectory-step is one RK4 step of
-one track.
+``peak_fraction``, ``compile_s``) are at the highest speed, with every speed's figure in the
+``*_all`` entries (``step_m`` and ``steps_per_traj`` per speed too). A trajectory-step is one RK4
+step of one track.
 
     python benchmarks/throughput.py [--json] [--profile] [--seeds 64] [--length-m 300]
     python benchmarks/throughput.py --profile-only
@@ -349,7 +352,9 @@ def _args(argv):
     ap.add_argument("--speeds-kmh", type=float, nargs="+", default=[100.0, 200.0])
     ap.add_argument("--length-m", type=float, default=300.0, help="evaluated length [m]")
     ap.add_argument("--lead-in-m", type=float, default=100.0)
-    ap.add_argument("--step-m", type=float, default=None, help="default: railjax's (50 mm)")
+    ap.add_argument(
+        "--step-m", type=float, default=None, help="default: each speed's own (default_step_m)"
+    )
     ap.add_argument("--chunk-size", type=int, default=64)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--loop-seeds", type=int, default=2, help="tracks of the Python loop")
@@ -383,71 +388,91 @@ def main(argv=None):
     device = f"{_cpu_name()}, {os.cpu_count()} cores, {n_dev} XLA {jax.default_backend()} devices"
     _log(f"# throughput: {device}, jax {jax.__version__}")
 
-    # One step for every variant and speed: the one stable at the lowest speed.
-    plan = make_plan(
-        RunConfig(length_m=a.length_m, lead_in_m=a.lead_in_m, step_m=a.step_m), params, speeds
-    )
-    config = RunConfig(length_m=a.length_m, lead_in_m=a.lead_in_m, step_m=plan.step_m)
+    # Each speed its own plan (its own default step, or --step-m), as the speed groups of a
+    # sweep run it; every variant of a speed runs that speed's plan.
+    base = RunConfig(length_m=a.length_m, lead_in_m=a.lead_in_m, step_m=a.step_m)
+    plans = {k: make_plan(base, params, [v]) for k, v in zip(keys, speeds, strict=True)}
+    configs = {k: dataclasses.replace(base, step_m=plans[k].step_m) for k in keys}
     ref_len = a.length_m if a.reference_length_m is None else a.reference_length_m
-    ref_plan = make_plan(dataclasses.replace(config, length_m=ref_len), params, speeds)
+    ref_plans = {
+        k: make_plan(dataclasses.replace(configs[k], length_m=ref_len), params, [v])
+        for k, v in zip(keys, speeds, strict=True)
+    }
+    plan, ref_plan = plans[top], ref_plans[top]  # the headline speed's
     spec, model = TrackSpec(), prepare(params)
     sigma = quality_sigma("QN2", 200.0)
-    n, steps = a.seeds, plan.n_steps
+    n = a.seeds
+    steps = {k: plans[k].n_steps for k in keys}
     # The sweep's own tracks (same seeds, spec and length), for the baselines and the reference.
     n_tracks = 1 if a.profile_only else max(n, a.loop_seeds, a.reference_seeds)
-    tracks = jax.jit(
-        jax.vmap(lambda s: spec.sample(jax.random.key(s), sigma, plan.track_length_m))
-    )(jnp.arange(n_tracks))
-    track0 = _take(tracks, 0)
+
+    def sweep_tracks(length_m):
+        sample = jax.vmap(lambda s: spec.sample(jax.random.key(s), sigma, length_m))
+        return jax.jit(sample)(jnp.arange(n_tracks))
+
+    made = {length: sweep_tracks(length) for length in {p.track_length_m for p in plans.values()}}
+    tracks = {k: made[plans[k].track_length_m] for k in keys}
+    track0 = {k: _take(tracks[k], 0) for k in keys}
 
     def profile(ref):
         t0 = time.perf_counter()
         pick = np.linspace(ref_plan.i_start, ref_plan.i_end - 1, a.profile_batch).astype(int)
         out = _profile(
-            model, track0, kmh_to_ms(speeds[-1]), ref.time[pick], ref.state[pick], plan.options,
-            plan.step_m, a.profile_iters, a.profile_repeats,
+            model, track0[top], kmh_to_ms(speeds[-1]), ref.time[pick], ref.state[pick],
+            plan.options, plan.step_m, a.profile_iters, a.profile_repeats,
         )  # fmt: skip
         out["speed_kmh"] = speeds[-1]
         _log(f"profile: {time.perf_counter() - t0:.1f} s")
         return out
 
     if a.profile_only:
-        prof = profile(_reference(params, track0, speeds[-1], ref_plan))
+        prof = profile(_reference(params, track0[top], speeds[-1], ref_plan))
         out = {"device": device, "jax_version": jax.__version__, "profile": prof}
         if a.json:
             print(json.dumps(_finite(out), allow_nan=False))
         _profile_table(prof, sys.stderr if a.json else sys.stdout)
         return
 
-    sim_s = {k: plan.distance_m / kmh_to_ms(v) for k, v in zip(keys, speeds, strict=True)}
-    _log(f"{n} tracks x {plan.distance_m:g} m ({steps} steps of {plan.step_m:g} m) per speed")
+    sim_s = {k: plans[k].distance_m / kmh_to_ms(v) for k, v in zip(keys, speeds, strict=True)}
+    for k in keys:
+        _log(
+            f"{k} km/h: {n} tracks x {plans[k].distance_m:g} m ({steps[k]} steps of "
+            f"{plans[k].step_m:g} m)"
+        )
     single = jax.jit(integrate, static_argnames=("plan",))
-    vmapped = jax.jit(jax.vmap(lambda m, tr, v: integrate(plan, m, tr, v), in_axes=(None, 0, 0)))
+    vmapped = {
+        k: jax.jit(
+            jax.vmap(lambda m, tr, v, p=plans[k]: integrate(p, m, tr, v), in_axes=(None, 0, 0))
+        )
+        for k in keys
+    }
     dev0 = jax.devices()[0]
-    vm_tracks = jax.device_put(_take(tracks, slice(0, n)), dev0)
-    loop_tracks = [_take(tracks, i) for i in range(a.loop_seeds)]
+    vm_tracks = {k: jax.device_put(_take(tracks[k], slice(0, n)), dev0) for k in keys}
+    loop_tracks = {k: [_take(tracks[k], i) for i in range(a.loop_seeds)] for k in keys}
 
-    def run_sweep(v):
-        res = sweep(params, speeds_kmh=[v], n_seeds=n, config=config, chunk_size=a.chunk_size)
+    def run_sweep(k, v):
+        res = sweep(params, speeds_kmh=[v], n_seeds=n, config=configs[k], chunk_size=a.chunk_size)
         return res.metrics
 
-    def run_loop(v):
-        out = [single(plan, model, tr, jnp.asarray(v)) for tr in loop_tracks]
+    def run_loop(k, v):
+        out = [single(plans[k], model, tr, jnp.asarray(v)) for tr in loop_tracks[k]]
         return jax.tree_util.tree_map(np.asarray, out)
 
-    def run_vmap(v):
+    def run_vmap(k, v):
         speeds_b = jax.device_put(jnp.full(n, v), dev0)
-        return jax.tree_util.tree_map(np.asarray, vmapped(model, vm_tracks, speeds_b))
+        return jax.tree_util.tree_map(np.asarray, vmapped[k](model, vm_tracks[k], speeds_b))
 
-    first_call, sweep_first = {}, None
-    for name, run in (("sweep", run_sweep), ("loop", run_loop), ("vmap", run_vmap)):
-        t0 = time.perf_counter()
-        res = run(speeds[-1])
-        first_call[name] = time.perf_counter() - t0
-        if name == "sweep":
-            sweep_first = res
-            rss_after_sweep = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-        _log(f"{name}: first call (compile + run) {first_call[name]:.1f} s")
+    variants = (("sweep", run_sweep), ("loop", run_loop), ("vmap", run_vmap))
+    first_call, sweep_first = {name: {} for name, _ in variants}, None
+    for k, v in zip(keys, speeds, strict=True):  # one program per speed and variant
+        for name, run in variants:
+            t0 = time.perf_counter()
+            res = run(k, v)
+            first_call[name][k] = time.perf_counter() - t0
+            if name == "sweep" and k == top:
+                sweep_first = res
+                rss_after_sweep = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+            _log(f"{name} at {k} km/h: first call (compile + run) {first_call[name][k]:.1f} s")
 
     # XLA's figures for the sweep's chunk: lowered and compiled again, ahead of time.
     chunk = -(-min(a.chunk_size, n) // n_dev) * n_dev  # as sweep rounds it
@@ -474,12 +499,12 @@ def main(argv=None):
     accuracy, ref_series = {}, {}
     t0 = time.perf_counter()
     for k, v in zip(keys, speeds, strict=True):
-        errs = []
+        errs, rp = [], ref_plans[k]
         for i in range(a.reference_seeds):
-            tr = _take(tracks, i)
-            ref = _reference(params, tr, v, ref_plan)
-            got = jax.tree_util.tree_map(np.asarray, single(ref_plan, model, tr, jnp.asarray(v)))
-            window = ref.acc[ref_plan.i_start : ref_plan.i_end]
+            tr = _take(tracks[k], i)
+            ref = _reference(params, tr, v, rp)
+            got = jax.tree_util.tree_map(np.asarray, single(rp, model, tr, jnp.asarray(v)))
+            window = ref.acc[rp.i_start : rp.i_end]
             errs.append(_rel_err(got[0].acc_max, got[0].acc_rms, window))
             ref_series.setdefault(k, ref)  # first track: scipy's start and the profile's states
         accuracy[k] = {"max": max(e[0] for e in errs), "rms": max(e[1] for e in errs)}
@@ -487,18 +512,19 @@ def main(argv=None):
     accuracy_rel_err = max(max(e.values()) for e in accuracy.values())
     _log(f"reference (Dopri8, {a.reference_seeds} tracks per speed): {reference_s:.1f} s")
     # The sweep's members are single runs (same tracks, same numerics): check it.
-    one = np.asarray(single(plan, model, track0, jnp.asarray(speeds[-1]))[0].acc_rms)
+    one = np.asarray(single(plan, model, track0[top], jnp.asarray(speeds[-1]))[0].acc_rms)
     sweep_vs_single = float(np.max(np.abs(sweep_first.acc_rms.reshape(-1, 3)[0] - one) / one))
 
     # --- scipy: the fastest (method, rtol) at matched accuracy on the stretch --------------------
     vf = make_vector_field(plan.options)
-    n_s = min(round(a.scipy_length_m / plan.step_m), ref_plan.i_end - ref_plan.i_start - 1) + 1
     scipy_setup, selection = {}, []
     for k, v in zip(keys, speeds, strict=True):
-        f = _closed(vf, (model, track0, jnp.asarray(kmh_to_ms(v))))
+        rp = ref_plans[k]
+        n_s = min(round(a.scipy_length_m / rp.step_m), rp.i_end - rp.i_start - 1) + 1
+        f = _closed(vf, (model, track0[k], jnp.asarray(kmh_to_ms(v))))
         ref = ref_series[k]
-        sl = slice(ref_plan.i_start, ref_plan.i_start + n_s)
-        t_eval, y0, ref_acc = ref.time[sl], ref.state[ref_plan.i_start], ref.acc[sl]
+        sl = slice(rp.i_start, rp.i_start + n_s)
+        t_eval, y0, ref_acc = ref.time[sl], ref.state[rp.i_start], ref.acc[sl]
         span = float(t_eval[-1] - t_eval[0])
         f(t_eval[0], y0)  # compile
         target = max(accuracy[k].values())
@@ -514,7 +540,7 @@ def main(argv=None):
                     selection.append(dict(speed=k, method=method, rtol=rtol, gave_up_after_s=cap))
                     break  # tighter tolerances only take longer
                 wall = time.perf_counter() - t0
-                acc = outputs_at(params, track0, v, sol.t, sol.y.T, options=plan.options).acc
+                acc = outputs_at(params, track0[k], v, sol.t, sol.y.T, options=plan.options).acc
                 e = max(_rel_err(np.abs(acc).max(0), np.sqrt((acc**2).mean(0)), ref_acc))
                 selection.append(
                     dict(
@@ -549,14 +575,9 @@ def main(argv=None):
     matmul = []
     for r in range(a.repeats):
         for k, v in zip(keys, speeds, strict=True):
-            for name, run in (
-                ("sweep", lambda v=v: run_sweep(v)),
-                ("loop", lambda v=v: run_loop(v)),
-                ("vmap", lambda v=v: run_vmap(v)),
-                ("scipy", lambda k=k: run_scipy(k)),
-            ):
+            for name, run in (*variants, ("scipy", lambda k, v: run_scipy(k))):
                 t0 = time.perf_counter()
-                run()
+                run(k, v)
                 walls[name][k].append(time.perf_counter() - t0)
         for _ in range(3):  # a peak rate: the best of a few
             t0 = time.perf_counter()
@@ -576,7 +597,7 @@ def main(argv=None):
     }
     thr = {name: {k: work[name][k] / med[name][k] for k in keys} for name in work}
     us_step = {
-        name: {k: med[name][k] / (runs * steps) * 1e6 for k in keys}
+        name: {k: med[name][k] / (runs * steps[k]) * 1e6 for k in keys}
         for name, runs in (("sweep", n), ("vmap", n), ("loop", a.loop_seeds))
     }
 
@@ -587,7 +608,7 @@ def main(argv=None):
     vf_args = (
         jnp.asarray(ref.time[pick]),
         jnp.asarray(ref.state[pick]),
-        (model, _take(tracks, np.zeros(b, int)), jnp.full(b, kmh_to_ms(speeds[-1]))),
+        (model, _take(tracks[top], np.zeros(b, int)), jnp.full(b, kmh_to_ms(speeds[-1]))),
     )
     vf_batched = jax.jit(jax.vmap(vf, in_axes=(0, 0, (None, 0, 0))))
     flops, trans = _cost(vf_batched.lower(*vf_args).compile(), b)
@@ -606,7 +627,7 @@ def main(argv=None):
         "transcendentals_per_eval": trans,
         "achieved_gflops": achieved[top] / 1e9,
         "peak_fraction": achieved[top] / (matmul_gflops * 1e9),
-        "compile_s": first_call["sweep"] - med["sweep"][top],
+        "compile_s": first_call["sweep"][top] - med["sweep"][top],
         "peak_memory_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
         "device": device,
         "jax_version": jax.__version__,
@@ -616,14 +637,16 @@ def main(argv=None):
         "seeds": n,
         "chunk_size": chunk,
         "repeats": a.repeats,
-        "step_m": plan.step_m,
+        "step_m": {k: plans[k].step_m for k in keys},
         "lead_in_m": a.lead_in_m,
         "length_m": a.length_m,
         "steps_per_traj": steps,
         "sim_s_per_traj": sim_s,
         "model": dataclasses.asdict(plan.options),
         "first_call_s": first_call,
-        "compile_s_all": {name: first_call[name] - med[name][top] for name in first_call},
+        "compile_s_all": {
+            name: {k: first_call[name][k] - med[name][k] for k in keys} for name in first_call
+        },
         "peak_memory_after_sweep_bytes": rss_after_sweep,
         "chunk": chunk_info,
         "run_s": med,
@@ -634,7 +657,9 @@ def main(argv=None):
         "accuracy": {
             "reference": f"diffrax Dopri8 rtol {REFERENCE['rtol']:g} atol {REFERENCE['atol']:g}",
             "tracks": a.reference_seeds,
-            "window_m": [ref_plan.i_start * plan.step_m, ref_plan.i_end * plan.step_m],
+            "window_m": {
+                k: [p.i_start * p.step_m, p.i_end * p.step_m] for k, p in ref_plans.items()
+            },
             "rel_err": accuracy,
             "sweep_vs_single_rel_diff": sweep_vs_single,
             "seconds": reference_s,
@@ -677,19 +702,22 @@ def _table(o, keys, out):
         print(*s, file=out)
 
     p(f"# throughput: {o['device']}, jax {o['jax_version']}")
-    p(
-        f"{o['seeds']} tracks x {o['steps_per_traj']} steps of {o['step_m']:g} m "
-        f"({o['lead_in_m']:g} m lead-in + {o['length_m']:g} m), {o['model']['creep_law']} + "
-        f"{o['model']['flange']} flange, median of {o['repeats']}; compile {o['compile_s']:.1f} s"
+    per_speed = ", ".join(
+        f"{k} km/h {o['steps_per_traj'][k]} steps of {o['step_m'][k]:g} m" for k in keys
     )
-    p("| variant | km/h | run s | traj·sim-s/s | µs/traj-step | sweep ÷ variant |")
-    p("|---|---|---|---|---|---|")
+    p(
+        f"{o['seeds']} tracks x ({o['lead_in_m']:g} m lead-in + {o['length_m']:g} m): "
+        f"{per_speed}; {o['model']['creep_law']} + {o['model']['flange']} flange, median of "
+        f"{o['repeats']}; compile {o['compile_s']:.1f} s"
+    )
+    p("| variant | km/h | step m | run s | traj·sim-s/s | µs/traj-step | sweep ÷ variant |")
+    p("|---|---|---|---|---|---|---|")
     for name in ("sweep", "vmap", "loop", "scipy"):
         for k in keys:
             us = o["us_per_traj_step_all"].get(name, {}).get(k)
             thr = o["traj_sim_s_per_s_all"][name][k]
             p(
-                f"| {name} | {k} | {o['run_s'][name][k]:.3g} | {thr:.4g} | "
+                f"| {name} | {k} | {o['step_m'][k]:g} | {o['run_s'][name][k]:.3g} | {thr:.4g} | "
                 f"{'–' if us is None else f'{us:.3g}'} | {o['traj_sim_s_per_s'][k] / thr:.3g} |"
             )
     for k, s in o["baselines"]["scipy"].items():
