@@ -23,7 +23,9 @@ needs no data, only its share. Shares are contiguous blocks of **whole chunks** 
 group (balanced by integration steps), so every member runs in exactly the chunk, at exactly the
 position, that a single process with the same local device count and ``chunk_size`` gives it:
 the combined result is bitwise the single-process one. A process left without a chunk of some
-group runs one padding chunk, so ``chunk_size`` should not exceed members / processes.
+group runs one padding chunk, so ``chunk_size`` should not exceed members / processes (the
+default, :func:`railjax.engine.default_chunk_size`, makes the chunks a multiple of the
+process count; compare with a single process at that ``chunk_size``).
 
 Gathering uses :func:`jax.experimental.multihost_utils.process_allgather` (cross-process
 collectives; on CPU JAX 0.10 uses gloo, which needs no setup). Every process holds every member's

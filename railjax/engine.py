@@ -60,6 +60,8 @@ from railjax.validate import check_seeds
 from railjax.vary import ParameterDesign, parameter_design, parameter_sets, stack_sets
 
 __all__ = [
+    "CHUNK_MEMORY_BYTES",
+    "DEFAULT_CHUNK_SIZE",
     "DEFAULT_LEAD_IN_M",
     "DEFAULT_SAVE_SPACING_M",
     "DEFAULT_STEP_M",
@@ -77,6 +79,7 @@ __all__ = [
     "SweepResult",
     "TrackSpec",
     "batch_sharding",
+    "default_chunk_size",
     "make_plan",
     "outputs_at",
     "simulate",
@@ -378,6 +381,44 @@ def _count(name: str, value) -> int:
     return int(value)
 
 
+DEFAULT_CHUNK_SIZE = 128
+"""Most members per compiled call of a sweep left to choose (``chunk_size=None``). In a long
+sweep chunks of 128 or 256 cost about 10 % less per trajectory-step than chunks of 32, and 512
+about 15 % more (``benchmarks/README.md``, ``chunk_size.py``); 128 keeps the checkpoint and the
+progress bar twice as fine as 256 for the same gain."""
+
+CHUNK_MEMORY_BYTES = 512e6
+"""Most memory [B] a chunk chosen by :func:`default_chunk_size` takes by the estimate of
+:mod:`railjax.resources` (its tracks' synthesis, states and series): series at the CLI's
+default rate and length (100 Hz, 1 km) bring the chunk down to about 60 members, as do 10 km
+tracks without series."""
+
+
+def default_chunk_size(plan: RunPlan, n_members: int, dx_m: float | None = None) -> int:
+    """Members per compiled call for ``n_members`` members of ``plan`` (``sweep(chunk_size=None)``).
+
+    The fewest chunks of at most :data:`DEFAULT_CHUNK_SIZE` members whose estimated memory stays
+    within :data:`CHUNK_MEMORY_BYTES` (at least one member), as many per process of a
+    distributed run, then the members spread evenly over them: the padding of the last chunk
+    stays below one member per chunk (before the rounding up to the device count) instead of up
+    to a whole chunk. Depends only on the arguments and the process count (not on the machine's
+    memory): a checkpointed sweep resumes with the same chunks.
+
+    Args:
+        plan: the members' run layout.
+        n_members: members run with ``plan``.
+        dx_m: grid step [m] of the tracks synthesised in the chunk (``None``: none).
+    """
+    n_members = max(1, int(n_members))
+    one = resources.run_estimate(plan, what="sweep", n_members=1, chunk=1, dx_m=dx_m,
+                                 keep_series=False)  # fmt: skip
+    per_member = sum(one.parts.get(k, 0.0) for k in ("tracks", "state", "series"))
+    cap = max(1, min(DEFAULT_CHUNK_SIZE, int(CHUNK_MEMORY_BYTES // max(per_member, 1.0))))
+    n_proc = distributed.process_count()
+    n_chunks = math.ceil(math.ceil(n_members / cap) / n_proc) * n_proc
+    return math.ceil(n_members / min(n_chunks, n_members))
+
+
 def _run_chunks(
     plan, spec, model, flat, chunk, progress, store=None, first_chunk: int = 0
 ) -> tuple[Metrics, Series | None]:
@@ -528,7 +569,7 @@ def sweep(
     vary=None,
     config: RunConfig | None = None,
     track: TrackSpec = TrackSpec(),
-    chunk_size: int = 32,
+    chunk_size: int | None = None,
     progress: bool = False,
     group_speeds: bool | None = None,
     checkpoint: str | os.PathLike | None = None,
@@ -553,7 +594,10 @@ def sweep(
         config: the run of every member (:class:`railjax.plan.RunConfig`; default metrics only).
         track: how tracks are synthesised (:class:`railjax.plan.TrackSpec`).
         chunk_size: members per compiled call (bounded memory; one compilation for all chunks;
-            rounded up to a multiple of the device count).
+            rounded up to a multiple of the device count; the unit of ``checkpoint`` and
+            ``progress``). ``None``: :func:`default_chunk_size` for each speed group (up to
+            :data:`DEFAULT_CHUNK_SIZE`, fewer where series or long tracks would take more
+            than :data:`CHUNK_MEMORY_BYTES`).
         progress: show a progress bar on stderr.
         group_speeds: run the speeds in groups with their own (larger) steps and programs
             (:func:`speed_groups`): ``None`` when the saved steps pay for the extra
@@ -591,7 +635,9 @@ def sweep(
     if not isinstance(track, TrackSpec):
         raise ConfigError(f"track must be a TrackSpec, got {type(track).__name__}")
     sig, labels = _levels(qualities, vmax_kmh, sigmas_m)
-    n_seeds, chunk_size = _count("n_seeds", n_seeds), _count("chunk_size", chunk_size)
+    n_seeds = _count("n_seeds", n_seeds)
+    if chunk_size is not None:
+        chunk_size = _count("chunk_size", chunk_size)
     seed0, n_seeds = check_seeds(seed0, n_seeds)
     speeds = check_speeds_kmh(speeds_kmh)
     for name, flag in (("group_speeds", group_speeds), ("distribute", distribute)):
@@ -606,8 +652,7 @@ def sweep(
     track.validate(plan.track_length_m, config.lead_in_m)
     # Before any member array: one chunk plus what is kept of every member must fit.
     n_all = (design.n_sets if design else 1) * len(sig) * len(speeds) * n_seeds
-    n_dev = jax.local_device_count()
-    chunk_all = -(-min(chunk_size, n_all) // n_dev) * n_dev  # as the chunk loop pads it
+    chunk_all = _chunk(chunk_size, plan, n_all, track.dx_m)
     resources.check_run(plan, what="sweep", n_members=n_all, chunk=chunk_all, dx_m=track.dx_m)
     _warn_single_device()
 
@@ -629,12 +674,11 @@ def sweep(
     sets = [params] if design is None else parameter_sets(params, design)
     groups, plans = _grouped_plans(sets, config, speeds, plan, g_iv.size // len(speeds),
                                    group_speeds)  # fmt: skip
-    n_dev = jax.local_device_count()
     runs = []
     for group in groups:
         pick = np.isin(g_iv, group)
         members = [a[pick] for a in flat]
-        chunk = -(-min(chunk_size, members[0].size) // n_dev) * n_dev
+        chunk = _chunk(chunk_size, plans[group[0]], members[0].size, track.dx_m)
         runs.append((pick, plans[group[0]], members, chunk))
     settings = {
         "qualities": list(labels),
@@ -688,6 +732,14 @@ def sweep(
         design=design,
         plans=tuple(plans),
     )
+
+
+def _chunk(chunk_size: int | None, plan: RunPlan, n_members: int, dx_m) -> int:
+    """Members per compiled call as the chunk loop runs them: a multiple of the device count."""
+    if chunk_size is None:
+        chunk_size = default_chunk_size(plan, n_members, dx_m)
+    n_dev = jax.local_device_count()
+    return -(-min(chunk_size, n_members) // n_dev) * n_dev
 
 
 def _grouped_plans(sets, config, speeds, plan, members_per_speed, mode):

@@ -155,6 +155,17 @@ def test_scaling_script_runs(capsys, monkeypatch):
         assert math.isfinite(r["us_per_traj_step"]) and r["us_per_traj_step"] > 0
 
 
+@pytest.mark.slow
+def test_chunk_size_script_runs(capsys):
+    _load("chunk_size").main(
+        ["--members", "4", "--chunks", "2", "4", "--length-m", "40", "--lead-in-m", "30",
+         "--repeats", "1", "--creep-law", "kalker", "--no-rss", "--json"]
+    )  # fmt: skip
+    out = json.loads(capsys.readouterr().out)
+    assert [r["chunk"] for r in out["rows"]] == [2, 4] and out["rows"][0]["time_vs_first"] == 1.0
+    assert all(r["xla"]["temp_bytes"] > 0 and r["us_per_traj_step"] > 0 for r in out["rows"])
+
+
 def test_gpu_script_parses_and_refuses_without_a_gpu(tmp_path):
     script = BENCH / "gpu.sh"
     assert subprocess.run(["bash", "-n", str(script)], check=False).returncode == 0

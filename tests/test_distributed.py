@@ -18,7 +18,7 @@ CLI = "import sys; from railjax.cli import main; sys.exit(main())"
 # 64 members in chunks of 32 on 2 host devices: one chunk per process. No series: no spectra,
 # so 20 m is enough, and the assessment runs in the loop as always.
 RUN = ["simulate", "--speed-kmh", "200", "--seeds", "64", "--length-m", "20", "--no-series",
-       "--no-progress", "--json"]  # fmt: skip
+       "--chunk-size", "32", "--no-progress", "--json"]  # fmt: skip
 
 
 def _free_port() -> int:

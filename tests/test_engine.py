@@ -10,11 +10,14 @@ import railjax
 from railjax import conventions as cv
 from railjax.dynamics import make_vector_field, prepare
 from railjax.engine import (
+    CHUNK_MEMORY_BYTES,
+    DEFAULT_CHUNK_SIZE,
     DEFAULT_STEP_M,
     STATUS_DIVERGED,
     ConfigError,
     RunConfig,
     TrackSpec,
+    default_chunk_size,
     make_plan,
     simulate,
     simulate_adaptive,
@@ -169,6 +172,35 @@ def test_same_seeds_bitwise_identical(params, small_sweep):
         assert np.array_equal(a, b)
     other = sweep(params, speeds_kmh=[120.0, 180.0], qualities=("QN2",), seed0=10, **SMALL)
     assert not np.array_equal(other.metrics.acc_max, small_sweep.metrics.acc_max)
+
+
+def test_default_chunk_size_fills_even_chunks_within_memory(params):
+    from railjax import resources
+
+    bare = make_plan(RunConfig(length_m=300.0), params, [200.0])
+    dx = TrackSpec().dx_m
+    assert DEFAULT_CHUNK_SIZE == 128
+    # Metrics only: chunks of up to 128, the members spread evenly (the last chunk is padded
+    # by less than one member per chunk, not by up to a whole chunk).
+    assert [default_chunk_size(bare, n, dx) for n in (1, 64, 128, 129, 300, 512, 1000)] == [
+        1, 64, 128, 65, 100, 128, 125,
+    ]  # fmt: skip
+    # Series at the CLI's default rate and length: the chunk's memory bounds it.
+    cli = make_plan(RunConfig(length_m=1000.0, save_rate_hz=100.0), params, [100.0, 200.0])
+    chunk = default_chunk_size(cli, 512, dx)
+    assert 16 <= chunk < 64
+    est = resources.run_estimate(cli, what="sweep", n_members=512, chunk=chunk, dx_m=dx)
+    in_chunk = sum(est.parts.get(k, 0.0) for k in ("tracks", "state", "series"))
+    assert in_chunk <= CHUNK_MEMORY_BYTES
+
+
+def test_sweep_default_chunk_equals_explicit_chunk(params, small_sweep):
+    # 4 members: the default is one chunk of 4, the program small_sweep compiled.
+    res = sweep(params, speeds_kmh=[100.0, 200.0], qualities=("QN2",), config=SMALL_RUN,
+                n_seeds=2)  # fmt: skip
+    for a, b in zip(jax.tree_util.tree_leaves(small_sweep.metrics),
+                    jax.tree_util.tree_leaves(res.metrics), strict=True):  # fmt: skip
+        assert np.array_equal(a, b)
 
 
 def test_metrics_are_physical(small_sweep):

@@ -62,8 +62,6 @@ from railjax.units import SPEED_MAX_KMH, SPEED_MIN_KMH
 from railjax.validate import check_seeds
 
 _QUALITIES = ("QN1", "QN2")
-_CHUNK_SIZE = 32
-"""Members per compiled call of the sweep."""
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -129,9 +127,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     )  # fmt: skip
     add_memory_argument(p)
     p.add_argument(
-        "--chunk-size", type=int, default=_CHUNK_SIZE, metavar="N",
+        "--chunk-size", type=int, default=None, metavar="N",
         help="members per compiled call, rounded up to a multiple of the device count: bounds "
-        "the memory, and is the unit a --checkpoint keeps (default: %(default)s)",
+        "the memory, and is the unit a --checkpoint keeps (default: up to 128, fewer where "
+        "one chunk's series and tracks would take more than 512 MB: about 60 at the default "
+        "rate and length)",
     )  # fmt: skip
     p.add_argument(
         "--checkpoint", action="store_true",
@@ -168,7 +168,7 @@ def _check_args(args) -> None:
     for name, v in (("--length-m", args.length_m), ("--save-rate-hz", args.save_rate_hz)):
         if not (math.isfinite(v) and v > 0):
             raise CliError(f"{name} must be a positive number, got {v:g}")
-    if args.chunk_size < 1:
+    if args.chunk_size is not None and args.chunk_size < 1:
         raise CliError(f"--chunk-size must be at least 1, got {args.chunk_size}")
     if (args.checkpoint or args.resume) and args.out is None:
         flag = "--resume" if args.resume else "--checkpoint"
@@ -195,16 +195,19 @@ def _check_args(args) -> None:
         check_output_dir("--plot", args.plot)
 
 
-def _check_resources(plan, n_members: int, chunk_size: int) -> None:
+def _check_resources(plan, n_members: int, chunk_size: int | None) -> None:
     """The guard of :func:`railjax.engine.sweep` with its defaults, before anything is logged."""
     import jax
 
-    from railjax.engine import TrackSpec
+    from railjax.engine import TrackSpec, default_chunk_size
     from railjax.resources import check_run
 
+    dx_m = TrackSpec().dx_m
+    if chunk_size is None:
+        chunk_size = default_chunk_size(plan, n_members, dx_m)
     n_dev = jax.local_device_count()
     chunk = -(-min(chunk_size, n_members) // n_dev) * n_dev
-    check_run(plan, what="sweep", n_members=n_members, chunk=chunk, dx_m=TrackSpec().dx_m)
+    check_run(plan, what="sweep", n_members=n_members, chunk=chunk, dx_m=dx_m)
 
 
 def _processes() -> str:

@@ -612,8 +612,9 @@ def write_outputs(
     return report
 
 
-CHUNK_SIZE = 32
-"""Members per compiled call of the study's sweeps (the sweep's default)."""
+CHUNK_SIZE = None
+"""Members per compiled call of the study's sweeps: the sweep's default
+(:func:`railjax.engine.default_chunk_size`)."""
 
 
 def check_study(cfg: StudyConfig) -> None:
@@ -633,11 +634,12 @@ def check_study(cfg: StudyConfig) -> None:
     n_ref = len(QUALITIES) * len(SPEEDS_KMH) * cfg.n_seeds
     n_sens = len(VARIANTS) * len(SPEEDS_KMH) * cfg.sensitivity_seeds if cfg.sensitivity else 0
     n_dev = jax.local_device_count()
+    chunk = CHUNK_SIZE or engine.default_chunk_size(plan, n_ref, DX_M)
     resources.check_run(
         plan,
         what="paper study",
         n_members=n_ref,
-        chunk=-(-min(CHUNK_SIZE, n_ref) // n_dev) * n_dev,
+        chunk=-(-min(chunk, n_ref) // n_dev) * n_dev,
         dx_m=DX_M,
         extra_steps=n_sens * plan.n_steps,
         hint=resources.spell(
