@@ -166,6 +166,18 @@ def test_chunk_size_script_runs(capsys):
     assert all(r["xla"]["temp_bytes"] > 0 and r["us_per_traj_step"] > 0 for r in out["rows"])
 
 
+@pytest.mark.slow
+def test_batch_layout_script_runs(capsys):
+    _load("batch_layout").main(
+        ["--chunks", "2", "--length-m", "40", "--lead-in-m", "30", "--repeats", "1",
+         "--creep-law", "kalker", "--json"]
+    )  # fmt: skip
+    rows = json.loads(capsys.readouterr().out)["rows"]
+    assert [r["variant"] for r in rows] == ["engine", "outer_first", "outer_last"]
+    # The same step code in another loop structure and layout: the same metrics.
+    assert all(r["max_rel_diff"] < 1e-12 and r["same_status"] for r in rows)
+
+
 def test_gpu_script_parses_and_refuses_without_a_gpu(tmp_path):
     script = BENCH / "gpu.sh"
     assert subprocess.run(["bash", "-n", str(script)], check=False).returncode == 0
