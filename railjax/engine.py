@@ -616,9 +616,9 @@ def sweep(
         distribute: split the members over the processes of a distributed run
             (:mod:`railjax.distributed`; every process calls ``sweep`` with the same arguments
             and gets the whole result, bitwise that of one process with the same local device
-            count and ``chunk_size``): ``None`` whenever ``railjax.configure(distributed=...)``
-            joined several processes; ``False``: each process runs the whole sweep. Not with
-            a ``checkpoint`` (yet).
+            count and ``chunk_size``; the default chunk size depends on the process count):
+            ``None`` whenever ``railjax.configure(distributed=...)`` joined several processes;
+            ``False``: each process runs the whole sweep. Not with a ``checkpoint`` (yet).
         **settings: :class:`RunConfig` fields replacing those of ``config`` (``length_m=...``).
 
     Returns:
