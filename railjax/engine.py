@@ -383,7 +383,7 @@ def _count(name: str, value) -> int:
 
 DEFAULT_CHUNK_SIZE = 128
 """Most members per compiled call of a sweep left to choose (``chunk_size=None``). In a long
-sweep chunks of 128 or 256 cost about 10 % less per trajectory-step than chunks of 32, and 512
+sweep chunks of 128 or 256 cost 10-20 % less per trajectory-step than chunks of 32, and 512
 about 15 % more (``benchmarks/README.md``, ``chunk_size.py``); 128 keeps the checkpoint and the
 progress bar twice as fine as 256 for the same gain."""
 
