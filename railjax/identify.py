@@ -812,6 +812,11 @@ def identify(
 # --- the identified preset ---------------------------------------------------------------------
 
 
+def _unit_suffix(name: str) -> str:
+    unit = UNITS.get(name, "1")
+    return "" if unit == "1" else f" {unit}"
+
+
 def identified_source(result: IdentifyResult, name: str) -> str:
     """The source line of an identified value (its range and the fit's settings)."""
     lo, hi = dict(zip(result.problem.names, result.problem.tunable.bounds, strict=True))[name]
@@ -820,7 +825,7 @@ def identified_source(result: IdentifyResult, name: str) -> str:
     p = result.problem
     return (
         "identified from the paper's Table 2 and text (3.6 Hz, |u| < 6 mm) by railjax identify, "
-        f"range {lo:g}-{hi:g} {UNITS.get(name, '1')} ({why}); fitted together with "
+        f"range {lo:g}-{hi:g}{_unit_suffix(name)} ({why}); fitted together with "
         f"{', '.join(n for n in p.names if n != name)}; {len(p.seeds)} QN2 seeds x "
         f"{p.config.length_m:g} m, {p.config.options.creep_law} creep"
         + (f"; AT THE {flag.upper()} BOUND of its range" if flag else "")
