@@ -6,8 +6,11 @@ over the prepared model (hence every parameter), the track and the speed. ``plan
 (:class:`railjax.plan.RunPlan`) is the only static argument. The drivers in
 :mod:`railjax.engine` are thin host wrappers around it (validate, chunk, shard, convert).
 
-Numerics: classical Runge-Kutta (:func:`rk4_step`) with the step fixed in distance
-(``dt = step_m / speed``). Metrics are reduced inside the time loop over the *evaluated
+Numerics: classical Runge-Kutta (:func:`rk4_step`) or, with ``plan.integrator == "etdrk4"``,
+exponential time differencing RK4 (:func:`etdrk4_step`) whose exponential part is the
+Jacobian of the car at the centred state on straight track, computed once per member before the
+time loop (differentiable); the step is fixed in distance (``dt = step_m / speed``).
+Metrics are reduced inside the time loop over the *evaluated
 stretch*, step indices ``[plan.i_start, plan.i_end)``: max and rms of the floor accelerations, max
 |u| per wheelset, guiding forces, Y/Q, lowest wheel load, flags; with ``plan.assess`` also the
 assessment by the standards, from running filters and windows (:mod:`railjax.streaming`). The
@@ -25,6 +28,7 @@ not meaningful (and may be NaN).
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import jax
 import jax.numpy as jnp
@@ -121,6 +125,111 @@ def rk4_step(f, t, y, dt):
     return y + dt / 6 * (d1 + 2 * k2 + 2 * k3 + k4), k1
 
 
+EXP_TAYLOR_DEGREE = 16
+"""Degree of the Taylor polynomials of the ``phi``-functions at the scaled argument (norm <= 1/2:
+truncation below 1e-18)."""
+EXP_MAX_SQUARINGS = 12
+"""Most doublings of the ``phi``-functions: balanced ``||dt L||_1`` up to 2^11 (20 km/h at 0.25 m
+needs about 2^6)."""
+
+
+def _phi_functions(a, k_max: int):
+    """``[phi_0(a), ..., phi_k_max(a)]`` of a square matrix by scaling and doubling.
+
+    ``phi_0(z) = e^z``, ``phi_k(z) = sum_j z^j / (j + k)!`` (Hochbruck & Ostermann 2010, Acta
+    Numerica 19, eq. (2.10)). Taylor polynomials of degree :data:`EXP_TAYLOR_DEGREE` at
+    ``a / 2^s`` (``||a / 2^s||_1 <= 1/2``), then ``s`` doublings ``phi_k(2z) = 2^-k (phi_0(z)
+    phi_k(z) + sum_{j=1..k} phi_j(z) / (k - j)!)`` (Skaflestad & Wright 2009, Appl. Numer. Math.
+    59, eq. (3.3)). ``s`` is traced but the loop runs :data:`EXP_MAX_SQUARINGS` masked doublings:
+    fixed work under ``vmap``, differentiable, no inverse (``a`` may be singular).
+    """
+    n = a.shape[-1]
+    norm = jnp.max(jnp.sum(jnp.abs(a), axis=0))
+    s = jnp.clip(jnp.ceil(jnp.log2(jnp.maximum(norm, 1e-300))) + 1, 0, EXP_MAX_SQUARINGS)
+    x = a * 2.0**-s
+    eye = jnp.eye(n, dtype=a.dtype)
+    powers = [eye]
+    for _ in range(EXP_TAYLOR_DEGREE):
+        powers.append(powers[-1] @ x)
+    phis = [
+        sum(pw / math.factorial(j + k) for j, pw in enumerate(powers)) for k in range(k_max + 1)
+    ]
+
+    def double(ph):
+        new = [ph[0] @ ph[0]]
+        for k in range(1, k_max + 1):
+            acc = ph[0] @ ph[k] + sum(ph[j] / math.factorial(k - j) for j in range(1, k + 1))
+            new.append(acc / 2.0**k)
+        return new
+
+    for i in range(EXP_MAX_SQUARINGS):
+        doubled = double(phis)
+        phis = [jnp.where(i < s, d, p) for d, p in zip(doubled, phis, strict=True)]
+    return phis
+
+
+def exponential_operators(lin, dt):
+    """Matrix functions of ``dt * lin`` that the exponential schemes apply at every step.
+
+    The argument is balanced first, ``A' = D^-1 (dt L) D`` with ``D = diag(1 for positions, 1/dt
+    for velocities and spins)`` (its norm drops from ~10^3 to ~10 at 100 km/h), and
+    ``phi_k(dt L) = D phi_k(A') D^-1``.
+
+    Args:
+        lin: (38, 38) linear part ``L`` [1/s] of the vector field.
+        dt: step [s].
+
+    Returns:
+        ``E = e^{hL}``, ``E2 = e^{hL/2}``, ``P1h = phi_1(hL/2)`` and the weights ``F1, F2, F3``
+        of Cox & Matthews (2002, eq. (29)) from ``phi_1..3(hL)``.
+    """
+    d = jnp.concatenate([jnp.ones(cv.N_Q), jnp.full(cv.N_Q + cv.N_SPIN, 1.0 / dt)])
+    a_half = 0.5 * dt * lin * d[None, :] / d[:, None]
+    half = _phi_functions(a_half, 3)
+
+    def unbalance(m):
+        return m * d[:, None] / d[None, :]
+
+    # One more doubling from hL/2 to hL (Skaflestad & Wright 2009, eq. (3.3)).
+    p0, p1, p2, p3 = half
+    e = p0 @ p0
+    f1 = (p0 @ p1 + p1) / 2
+    f2 = (p0 @ p2 + p1 + p2) / 4
+    f3 = (p0 @ p3 + p1 / 2 + p2 + p3) / 8
+    return {
+        "E": unbalance(e),
+        "E2": unbalance(p0),
+        "P1h": unbalance(p1),
+        "F1": unbalance(f1 - 3 * f2 + 4 * f3),
+        "F2": unbalance(f2 - 2 * f3),
+        "F3": unbalance(4 * f3 - f2),
+    }
+
+
+def etdrk4_step(f, lin, ops, t, y, dt):
+    """One ETDRK4 step of ``dy/dt = L y + N(t, y)``, ``N = f - L y``; returns ``(y_next, f(t, y))``.
+
+    Exponential time differencing RK4 of Cox & Matthews (2002, J. Comput. Phys. 176, eqs.
+    (26)-(29)): the variation-of-constants formula with ``N`` interpolated over the step, exact
+    for ``N = 0`` and for constant ``N``, so the stiff linear part no longer bounds the step
+    (Hochbruck & Ostermann 2010, section 2.5). The weights are ``phi``-functions of ``hL``
+    (:func:`exponential_operators`). Four evaluations of ``f`` like :func:`rk4_step`, plus
+    thirteen (38, 38) mat-vecs.
+    """
+    e, e2, p1h = ops["E"], ops["E2"], ops["P1h"]
+    ev = f(t, y)
+    n0 = _derivative(ev) - lin @ y
+    e2y = e2 @ y
+    a = e2y + dt / 2 * (p1h @ n0)
+    na = _derivative(f(t + dt / 2, a)) - lin @ a
+    b = e2y + dt / 2 * (p1h @ na)
+    nb = _derivative(f(t + dt / 2, b)) - lin @ b
+    c = e2 @ a + dt / 2 * (p1h @ (2 * nb - n0))
+    nc = _derivative(f(t + dt, c)) - lin @ c
+    y_next = e @ y + dt * (ops["F1"] @ n0 + 2 * (ops["F2"] @ (na + nb)) + ops["F3"] @ nc)
+    return y_next, ev
+
+
 def _derivative(value):
     # f may return the derivative itself or an Evaluation carrying it (and the outputs).
     return getattr(value, "dstate", value)
@@ -158,10 +267,23 @@ def _step_function(plan: RunPlan, model: PreparedModel, track: Track, speed, ass
     def rhs(t, y):
         return evaluate_model(model, track, speed, t, y, plan.options)
 
+    if plan.integrator == "rk4":
+        step = rk4_step
+    else:
+        # Linear part: the Jacobian at the centred state on straight track for this member's
+        # parameters and speed (its stiff creep 'dampings' ~ C / speed), once before the loop.
+        from railjax.modes import _jacobian_si
+
+        lin = _jacobian_si(model, speed, plan.options)
+        ops = exponential_operators(lin, dt)
+
+        def step(f, t, y, h):
+            return etdrk4_step(f, lin, ops, t, y, h)
+
     def one_step(carry, k):
         y, acc = carry
         t = k * dt
-        y_new, ev = rk4_step(rhs, t, y, dt)
+        y_new, ev = step(rhs, t, y, dt)
         a = floor_acceleration(p, ev.ddq, y[: cv.N_Q], include_gravity=plan.include_gravity)
         f = ev.forces
         abs_u = jnp.abs(ev.u)

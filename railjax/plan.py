@@ -50,6 +50,18 @@ DEFAULT_LEAD_IN_M = 100.0
 """Default distance [m] before the evaluated stretch: taper, train length and transient."""
 STABILITY_LIMIT = 1.5
 """Largest allowed dt * (stiffest real eigenvalue) for RK4 (its limit on the real axis: 2.785)."""
+EXPONENTIAL_STABILITY_LIMIT = 2.5
+"""Largest allowed ``dt * sqrt(k_yr / m_w)`` for the exponential integrator ``"etdrk4"``.
+
+The stiff creep part is integrated exactly, so what bounds its step is the flange contact
+spring treated explicitly: ETDRK4's amplification on ``dy/dt = (lambda + i omega) y`` with the
+``lambda`` part exponential stays within 1 up to ``dt omega = 2.83`` for ``lambda = 0`` (more for
+``lambda < 0``), and within 1 for any degree of creep saturation (an explicit part
+``-s lambda``, ``0 <= s <= 1``), from the scalar stability function of Cox & Matthews (2002).
+"""
+INTEGRATORS = ("rk4", "etdrk4")
+"""Time integrators: classical Runge-Kutta, or exponential time differencing RK4 with the
+linearised car as its exponential part (:func:`railjax.integrate.etdrk4_step`)."""
 TRACK_MARGIN_M = 10.0
 """Track synthesised beyond the leading wheelset's last position [m]."""
 MIN_EVALUATED_STEPS = 10
@@ -75,6 +87,9 @@ class RunConfig:
         assess: compute the assessment by the standards (EN 12299 comfort, Sperling, EN 14363)
             inside the time loop at constant memory (:mod:`railjax.streaming`), returned as
             ``Metrics.assessment``.
+        integrator: ``"rk4"`` (classical Runge-Kutta, stability-bound on the creep modes below
+            about 180 km/h) or ``"etdrk4"`` (exponential: the linearised car exactly, the rest by
+            ETDRK4; 0.25 m down to about 90 km/h). See :data:`INTEGRATORS`.
 
     With neither ``save_spacing_m`` nor ``save_rate_hz``, runs return metrics only.
     """
@@ -87,6 +102,7 @@ class RunConfig:
     options: ModelOptions = ModelOptions()
     include_gravity: bool = False
     assess: bool = False
+    integrator: str = "rk4"
 
     def __post_init__(self):
         _positive("length_m", self.length_m)
@@ -98,6 +114,10 @@ class RunConfig:
             raise ConfigError("give save_spacing_m or save_rate_hz, not both")
         if not isinstance(self.options, ModelOptions):
             raise ConfigError(f"options must be a ModelOptions, got {type(self.options).__name__}")
+        if self.integrator not in INTEGRATORS:
+            raise ConfigError(
+                f"integrator must be one of {', '.join(INTEGRATORS)}, got {self.integrator!r}"
+            )
         for name in ("include_gravity", "assess"):
             if not isinstance(getattr(self, name), bool | np.bool_):
                 raise ConfigError(f"{name} must be True or False, got {getattr(self, name)!r}")
@@ -137,6 +157,7 @@ class RunPlan:
         assess: run the assessment by the standards in the time loop (:mod:`railjax.streaming`).
         n_comfort_blocks: capacity of its N_MV list of 5 s blocks (from the lowest speed; a
             power of two, so that the plan changes only when the count doubles); 0 without it.
+        integrator: ``"rk4"`` or ``"etdrk4"`` (:data:`INTEGRATORS`).
     """
 
     step_m: float
@@ -149,6 +170,7 @@ class RunPlan:
     include_gravity: bool = False
     assess: bool = False
     n_comfort_blocks: int = 0
+    integrator: str = "rk4"
 
     @property
     def n_steps(self) -> int:
@@ -198,19 +220,32 @@ def stiff_rate_constant(params: VehicleParams) -> jax.Array:
     )
 
 
-def stable_step_m(params: VehicleParams, speed_kmh: float) -> float:
-    """Largest distance step [m] within :data:`STABILITY_LIMIT` at ``speed_kmh`` (concrete)."""
+def flange_rate(params: VehicleParams) -> jax.Array:
+    """``sqrt(k_yr / m_w)`` [1/s]: the wheelset on the flange contact spring."""
+    return jnp.sqrt(params.track.k_yr / params.bodies.m_w)
+
+
+def stable_step_m(params: VehicleParams, speed_kmh: float, integrator: str = "rk4") -> float:
+    """Largest distance step [m] stable at ``speed_kmh`` (concrete) for ``integrator``.
+
+    ``"rk4"``: within :data:`STABILITY_LIMIT` on the stiffest creep rate (grows as speed^2);
+    ``"etdrk4"``: within :data:`EXPONENTIAL_STABILITY_LIMIT` on :func:`flange_rate` (grows as
+    speed).
+    """
     speed = kmh_to_ms(float(speed_kmh))
+    if integrator == "etdrk4":
+        return EXPONENTIAL_STABILITY_LIMIT * speed / float(flange_rate(params))
     return STABILITY_LIMIT * speed**2 / float(stiff_rate_constant(params))
 
 
-def default_step_m(params: VehicleParams, speed_kmh: float) -> float:
+def default_step_m(params: VehicleParams, speed_kmh: float, integrator: str = "rk4") -> float:
     """The default step [m] at ``speed_kmh``: the largest ``DEFAULT_STEP_M / n`` stable there.
 
-    ``n = 1, 2, ...``: 0.25 m from about 180 km/h, 0.125 m at 130 km/h, 62.5 mm at 100 km/h,
-    50 mm at 80 km/h (the stable step grows as speed^2, :func:`stable_step_m`).
+    ``n = 1, 2, ...``. RK4: 0.25 m from about 180 km/h, 0.125 m at 130 km/h, 62.5 mm at
+    100 km/h, 50 mm at 80 km/h (the stable step grows as speed^2, :func:`stable_step_m`).
+    ETDRK4: 0.25 m from about 90 km/h, 0.125 m from about 45 km/h (grows as speed).
     """
-    limit = stable_step_m(params, speed_kmh)
+    limit = stable_step_m(params, speed_kmh, integrator)
     return DEFAULT_STEP_M / max(1, math.ceil(DEFAULT_STEP_M / limit - 1e-12))
 
 
@@ -231,12 +266,13 @@ def make_plan(config: RunConfig, params: VehicleParams, speeds_kmh) -> RunPlan:
         raise ConfigError(f"config must be a RunConfig, got {type(config).__name__}")
     validate_params(params)
     v_min = float(check_speeds_kmh(speeds_kmh).min())
-    limit = stable_step_m(params, v_min)
+    limit = stable_step_m(params, v_min, config.integrator)
     if config.step_m is None:
-        step_m = default_step_m(params, v_min)
+        step_m = default_step_m(params, v_min, config.integrator)
     elif config.step_m > limit:
         raise ConfigError(
-            f"step_m = {config.step_m:g} m is unstable at {v_min:g} km/h (limit {limit:.3g} m)"
+            f"step_m = {config.step_m:g} m is unstable at {v_min:g} km/h for integrator "
+            f"{config.integrator!r} (limit {limit:.3g} m)"
         )
     else:
         step_m = float(config.step_m)
@@ -273,16 +309,18 @@ def make_plan(config: RunConfig, params: VehicleParams, speeds_kmh) -> RunPlan:
         include_gravity=bool(config.include_gravity),
         assess=bool(config.assess),
         n_comfort_blocks=n_blocks,
+        integrator=config.integrator,
     )
 
 
 def check_stable(plan: RunPlan, params: VehicleParams, speeds_kmh) -> None:
     """Raise :class:`ConfigError` if ``plan``'s step is unstable at the lowest of ``speeds_kmh``."""
     v_min = float(check_speeds_kmh(speeds_kmh).min())
-    limit = stable_step_m(params, v_min)
+    limit = stable_step_m(params, v_min, plan.integrator)
     if plan.step_m > limit:
         raise ConfigError(
-            f"the plan's step {plan.step_m:g} m is unstable at {v_min:g} km/h "
+            f"the plan's step {plan.step_m:g} m is unstable at {v_min:g} km/h for integrator "
+            f"{plan.integrator!r} "
             f"(limit {limit:.3g} m): make the plan with the lowest speed"
         )
     if plan.assess:
