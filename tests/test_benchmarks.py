@@ -164,3 +164,16 @@ def test_gpu_script_parses_and_refuses_without_a_gpu(tmp_path):
     proc = subprocess.run(["bash", str(script), str(tmp_path)], capture_output=True, text=True,
                           env=env, timeout=60, check=False)  # fmt: skip
     assert proc.returncode == 1 and "no NVIDIA GPU" in proc.stderr
+
+
+@pytest.mark.slow
+def test_exponential_script_runs(capsys):
+    _load("exponential").main(
+        ["--speeds-kmh", "150", "--length-m", "10", "--lead-in-m", "20", "--batch", "2",
+         "--repeats", "1", "--accuracy-seeds", "1", "--json"]
+    )  # fmt: skip
+    out = json.loads(capsys.readouterr().out)  # exactly one JSON object on stdout
+    run = out["speeds"]["150"]
+    assert run["etdrk4"]["step_m"] == 0.25 and run["rk4"]["step_m"] == 0.125
+    for name in ("rk4", "etdrk4"):
+        assert math.isfinite(run[name]["accuracy_rel_err"]) and run[name]["wall_s"] > 0
