@@ -196,37 +196,51 @@ def exponential_operators(lin, dt):
     f1 = (p0 @ p1 + p1) / 2
     f2 = (p0 @ p2 + p1 + p2) / 4
     f3 = (p0 @ p3 + p1 / 2 + p2 + p3) / 8
+    e, e2, p1h = unbalance(e), unbalance(p0), unbalance(p1)
+    f1, f2, f3 = unbalance(f1 - 3 * f2 + 4 * f3), unbalance(f2 - 2 * f3), unbalance(4 * f3 - f2)
+    # The step in terms of f = L y + N (etdrk4_step): N = f - L y folded into the matrices by
+    # (h/2) L phi_1(hL/2) = e^{hL/2} - I, so that a step takes four products of fused matrices.
+    h = dt
     return {
-        "E": unbalance(e),
-        "E2": unbalance(p0),
-        "P1h": unbalance(p1),
-        "F1": unbalance(f1 - 3 * f2 + 4 * f3),
-        "F2": unbalance(f2 - 2 * f3),
-        "F3": unbalance(4 * f3 - f2),
+        "E": e,
+        "E2": e2,
+        "P1h": p1h,
+        "F1": f1,
+        "F2": f2,
+        "F3": f3,
+        "Ka": h / 2 * p1h,
+        "Kb": jnp.concatenate([-h / 2 * (e2 @ p1h), h / 2 * p1h], axis=1),
+        "Kc": jnp.concatenate([e2, p1h], axis=1),
+        "Ky": jnp.concatenate(
+            [e - h * f1 @ lin, h * f1, -2 * h * f2 @ lin, 2 * h * f2, -h * f3 @ lin, h * f3],
+            axis=1,
+        ),
     }
 
 
-def etdrk4_step(f, lin, ops, t, y, dt):
+def etdrk4_step(f, ops, t, y, dt):
     """One ETDRK4 step of ``dy/dt = L y + N(t, y)``, ``N = f - L y``; returns ``(y_next, f(t, y))``.
 
     Exponential time differencing RK4 of Cox & Matthews (2002, J. Comput. Phys. 176, eqs.
     (26)-(29)): the variation-of-constants formula with ``N`` interpolated over the step, exact
     for ``N = 0`` and for constant ``N``, so the stiff linear part no longer bounds the step
     (Hochbruck & Ostermann 2010, section 2.5). The weights are ``phi``-functions of ``hL``
-    (:func:`exponential_operators`). Four evaluations of ``f`` like :func:`rk4_step`, plus
-    thirteen (38, 38) mat-vecs.
+    (:func:`exponential_operators`, made for this ``dt``). Four evaluations of ``f`` like
+    :func:`rk4_step`, plus four
+    products with fused matrices (38 x 38, 76, 76 and 228).
     """
-    e, e2, p1h = ops["E"], ops["E2"], ops["P1h"]
     ev = f(t, y)
-    n0 = _derivative(ev) - lin @ y
-    e2y = e2 @ y
-    a = e2y + dt / 2 * (p1h @ n0)
-    na = _derivative(f(t + dt / 2, a)) - lin @ a
-    b = e2y + dt / 2 * (p1h @ na)
-    nb = _derivative(f(t + dt / 2, b)) - lin @ b
-    c = e2 @ a + dt / 2 * (p1h @ (2 * nb - n0))
-    nc = _derivative(f(t + dt, c)) - lin @ c
-    y_next = e @ y + dt * (ops["F1"] @ n0 + 2 * (ops["F2"] @ (na + nb)) + ops["F3"] @ nc)
+    f0 = _derivative(ev)
+    # Cox & Matthews' stages a, b, c with N = f - L y eliminated (exponential_operators):
+    # a = y + h/2 phi_1 f0, b = a + h/2 phi_1 (fa - e^{hL/2} f0), c = e^{hL/2} (a - 2b + y)
+    # + 2b - y + phi_1 (h fb - h/2 f0) (phi_1 at hL/2), and the update as one product.
+    a = y + ops["Ka"] @ f0
+    fa = _derivative(f(t + dt / 2, a))
+    b = a + ops["Kb"] @ jnp.concatenate([f0, fa])
+    fb = _derivative(f(t + dt / 2, b))
+    c = 2 * b - y + ops["Kc"] @ jnp.concatenate([a - 2 * b + y, dt * fb - dt / 2 * f0])
+    fc = _derivative(f(t + dt, c))
+    y_next = ops["Ky"] @ jnp.concatenate([y, f0, a + b, fa + fb, c, fc])
     return y_next, ev
 
 
@@ -278,7 +292,7 @@ def _step_function(plan: RunPlan, model: PreparedModel, track: Track, speed, ass
         ops = exponential_operators(lin, dt)
 
         def step(f, t, y, h):
-            return etdrk4_step(f, lin, ops, t, y, h)
+            return etdrk4_step(f, ops, t, y, h)
 
     def one_step(carry, k):
         y, acc = carry
