@@ -758,4 +758,6 @@ def _config_settings(config: RunConfig, plan: RunPlan) -> dict:
         "options": dataclasses.asdict(config.options),
         "include_gravity": bool(config.include_gravity),
         "assess": bool(config.assess),
+        # Named only when not the default, so that RK4 results files read as before.
+        **({"integrator": plan.integrator} if plan.integrator != "rk4" else {}),
     }
