@@ -20,6 +20,10 @@ program. (A sweep may split its speeds into groups that each take their own step
 :func:`railjax.engine.sweep`.) The save grid is uniform in
 distance (``save_spacing_m``), hence the same for every speed; ``save_rate_hz`` is a convenience
 that picks the spacing giving at least that rate at the lowest speed of the run.
+
+With ``RunConfig(integrator="etdrk4")`` the stiff creep part is integrated exponentially and the
+bound is the flange spring's instead (:data:`EXPONENTIAL_STABILITY_LIMIT`, stable step growing as
+the speed): the same ladder gives 0.25 m from about 90 km/h.
 """
 
 from __future__ import annotations
