@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -119,3 +121,14 @@ def test_unstable_step_is_refused_with_the_bound(params):
     assert default_step_m(params, 100.0) == 0.0625
     with pytest.raises(ConfigError, match="integrator must be one of rk4, etdrk4"):
         RunConfig(integrator="lawson4")
+
+
+def test_cli_simulate_runs_with_the_exponential_integrator(capsys):
+    from railjax.cli import main
+
+    argv = ["simulate", "--integrator", "etdrk4", "--speed-kmh", "100", "--seeds", "1",
+            "--length-m", "10", "--no-series", "--json"]  # fmt: skip
+    assert main(argv) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert "etdrk4" in json.dumps(out)  # the run's settings name the integrator
+    assert main(["simulate", "--integrator", "rk5"]) == 2

@@ -113,6 +113,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "in distance), for spectra and --out (default: %(default)g)",
     )  # fmt: skip
     p.add_argument(
+        "--integrator", choices=("rk4", "etdrk4"), default="rk4",
+        help="time integrator: rk4 (default) or etdrk4, exponential in the linearised creep "
+        "terms: 0.25 m steps from about 90 km/h, about 2x faster than rk4 at 100 km/h, slower "
+        "above about 140 km/h (benchmarks/README.md)",
+    )  # fmt: skip
+    p.add_argument(
         "--out", type=Path, default=None, metavar="FILE.nc",
         help="write the whole sweep as a netCDF file (default: not written)",
     )  # fmt: skip
@@ -289,6 +295,7 @@ def run(args) -> int:
             length_m=args.length_m,
             save_rate_hz=None if args.no_series else args.save_rate_hz,
             assess=True,
+            integrator=args.integrator,
         )
         vary = vary_grid(args)
         sets, cars = "", [params]
