@@ -123,12 +123,19 @@ def test_unstable_step_is_refused_with_the_bound(params):
         RunConfig(integrator="lawson4")
 
 
-def test_cli_simulate_runs_with_the_exponential_integrator(capsys):
+def test_cli_simulate_runs_with_the_exponential_integrator(capsys, tmp_path):
+    import xarray as xr
+
     from railjax.cli import main
 
+    nc = tmp_path / "etdrk4.nc"
     argv = ["simulate", "--integrator", "etdrk4", "--speed-kmh", "100", "--seeds", "1",
-            "--length-m", "10", "--no-series", "--json"]  # fmt: skip
+            "--length-m", "10", "--no-series", "--json", "--out", str(nc)]  # fmt: skip
     assert main(argv) == 0
     out = json.loads(capsys.readouterr().out)
-    assert "etdrk4" in json.dumps(out)  # the run's settings name the integrator
-    assert main(["simulate", "--integrator", "rk5"]) == 2
+    assert out["runs"][0]["n_seeds"] == 1
+    with xr.open_dataset(nc) as ds:  # the file's settings name the integrator that ran
+        assert "etdrk4" in json.dumps({k: str(v) for k, v in ds.attrs.items()})
+    with pytest.raises(SystemExit) as exc:  # argparse's own refusal of a bad choice
+        main(["simulate", "--integrator", "rk5"])
+    assert exc.value.code == 2
