@@ -114,7 +114,7 @@ def main(argv=None):
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     a = ap.parse_args(argv)
 
-    railjax.configure(host_devices=1)
+    railjax.configure()  # float64; the jit(vmap) variants run on one device whatever the count
     params = railjax.load_preset()
     result = {
         "hardware": f"{platform.machine()}, jax {jax.__version__}, {jax.devices()[0].platform}",
