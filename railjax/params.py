@@ -382,6 +382,27 @@ def _json_kind(value) -> str:
     return {dict: "an object", list: "an array", str: "a string"}.get(type(value), "a number")
 
 
+def _entry_number(refuse, label: str, entry, unit: str) -> float:
+    """The number of a preset entry ``{"value": number, "unit": unit}``, else ``refuse``."""
+    if not isinstance(entry, dict) or "value" not in entry:
+        raise refuse(
+            f'{label}: expected {{"value": number, "unit": "{unit}"}}, '
+            f"got {json.dumps(entry, allow_nan=True)[:40]}"
+        )
+    if entry.get("unit") != unit:
+        got = "no unit" if "unit" not in entry else f"unit {entry['unit']!r}"
+        raise refuse(f"{label}: {got}, expected {unit!r}")
+    v = entry["value"]
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        raise refuse(
+            f"{label}: value must be a number [{unit}], got {_json_kind(v)} {json.dumps(v)[:40]}"
+        )
+    try:
+        return float(v)
+    except OverflowError:
+        raise refuse(f"{label}: value too large [{unit}]") from None
+
+
 def _is_shipped(name_or_path: str | Path) -> bool:
     text = str(name_or_path)
     plain = isinstance(name_or_path, str) and "/" not in text and "\\" not in text
@@ -462,24 +483,9 @@ def _checked_document(name_or_path: str | Path) -> tuple[dict[str, Any], dict[st
             if n in entries:
                 raise refuse(f"parameter {n} given twice")
             unit = UNITS[n]
-            if not isinstance(entry, dict) or "value" not in entry:
-                raise refuse(
-                    f'parameter {n}: expected {{"value": number, "unit": "{unit}"}}, '
-                    f"got {json.dumps(entry, allow_nan=True)[:40]}"
-                )
-            if entry.get("unit") != unit:
-                got = "no unit" if "unit" not in entry else f"unit {entry['unit']!r}"
-                raise refuse(f"parameter {n}: {got}, expected {unit!r}")
-            v = entry["value"]
-            if isinstance(v, bool) or not isinstance(v, int | float):
-                raise refuse(
-                    f"parameter {n}: value must be a number [{unit}], got {_json_kind(v)} "
-                    f"{json.dumps(v)[:40]}"
-                )
+            v = _entry_number(refuse, f"parameter {n}", entry, unit)
             try:
-                check_value(n, float(v))
-            except OverflowError:
-                raise refuse(f"parameter {n}: value too large [{unit}]") from None
+                check_value(n, v)
             except ParameterError as exc:
                 raise refuse(str(exc)) from None
             entries[n] = entry
@@ -555,24 +561,7 @@ def preset_scenario(name_or_path: str | Path = "dumitriu2016") -> dict[str, floa
             hint = f" (nearest: {near[0]})" if near else ""
             raise refuse(f"scenario: unknown key {key!r}{hint}; known: {', '.join(SCENARIO_UNITS)}")
         unit = SCENARIO_UNITS[key]
-        if not isinstance(entry, dict) or "value" not in entry:
-            raise refuse(
-                f'scenario {key}: expected {{"value": number, "unit": "{unit}"}}, '
-                f"got {json.dumps(entry, allow_nan=True)[:40]}"
-            )
-        if entry.get("unit") != unit:
-            got = "no unit" if "unit" not in entry else f"unit {entry['unit']!r}"
-            raise refuse(f"scenario {key}: {got}, expected {unit!r}")
-        v = entry["value"]
-        if isinstance(v, bool) or not isinstance(v, int | float):
-            raise refuse(
-                f"scenario {key}: value must be a number [{unit}], got {_json_kind(v)} "
-                f"{json.dumps(v)[:40]}"
-            )
-        try:
-            value = float(v)
-        except OverflowError:
-            raise refuse(f"scenario {key}: value too large [{unit}]") from None
+        value = _entry_number(refuse, f"scenario {key}", entry, unit)
         if not math.isfinite(value):
             raise refuse(f"scenario {key} [{unit}] must be finite, got {value}")
         out[key] = value
