@@ -88,6 +88,7 @@ __all__ = [
     "IdentifyProblem",
     "IdentifyResult",
     "Unknown",
+    "check_identification",
     "check_unknowns",
     "identification_problem",
     "identify",
@@ -404,6 +405,22 @@ def _plans(params, config, box, names) -> tuple[RunPlan, ...]:
     return tuple(plans)
 
 
+def check_identification(params, names, box, config: RunConfig, track: TrackSpec, n_seeds: int):
+    """The per-speed plans of an identification, refused beyond the resource limits first.
+
+    What :func:`identification_problem` checks before any run (the command line calls it before
+    its log line): the track settings, a stable step over the unknowns' box, and the memory of
+    ``n_seeds`` members with one forward-mode tangent per unknown (:mod:`railjax.resources`).
+    """
+    track.validate(config.length_m + config.lead_in_m, config.lead_in_m)
+    plans = _plans(params, config, box, names)
+    for plan in plans:
+        resources.check_run(plan, what="identification", n_members=n_seeds, chunk=n_seeds,
+                            dx_m=track.dx_m, tangents=len(names), keep_series=False,
+                            hint=_HINT)  # fmt: skip
+    return plans
+
+
 def identification_problem(
     params: VehicleParams,
     unknowns: Sequence[str] | None = None,
@@ -443,12 +460,7 @@ def identification_problem(
     seed0, _ = check_seeds(seed0, n_seeds)
     names, box = check_unknowns(unknowns, bounds)
     config = RunConfig(length_m=length_m, lead_in_m=lead_in_m, options=options)
-    track.validate(config.length_m + config.lead_in_m, config.lead_in_m)
-    plans = _plans(params, config, box, names)
-    for plan in plans:
-        resources.check_run(plan, what="identification", n_members=n_seeds, chunk=n_seeds,
-                            dx_m=track.dx_m, tangents=len(names), keep_series=False,
-                            hint=_HINT)  # fmt: skip
+    plans = check_identification(params, names, box, config, track, n_seeds)
     tunable = Tunable(names, tuple(_start(params, names, box, start)),
                       tuple(box[n] for n in names))  # fmt: skip
     seeds = tuple(range(seed0, seed0 + n_seeds))

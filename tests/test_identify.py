@@ -161,6 +161,7 @@ def test_bad_problems_are_refused(params, kwargs, message):
         (["--out", "x.txt"], "--out must end in .json"),
         (["--iterations", "0"], "--iterations must be at least 1"),
         (["--seed0", "-1"], "--seed0"),
+        (["--seeds", "100000", "--length-m", "1e7"], "identification needs about"),  # no alloc
     ],
 )
 def test_cli_bad_arguments(capsys, argv, message):

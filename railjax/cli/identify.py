@@ -126,9 +126,10 @@ def _check_args(args) -> None:
 def run(args) -> int:
     """Execute ``railjax identify``; returns the exit status."""
     from railjax.errors import ConfigError
-    from railjax.identify import check_unknowns, identify
+    from railjax.identify import check_identification, check_unknowns, identify
     from railjax.options import ModelOptions
     from railjax.params import ParameterError
+    from railjax.plan import RunConfig, TrackSpec
     from railjax.track import TrackError
     from railjax.validate import check_seeds
 
@@ -137,15 +138,15 @@ def run(args) -> int:
     options = ModelOptions(creep_law=args.creep_law)
     try:
         params = vehicle_params(args)
-        check_unknowns(args.params, _bounds(args.bounds))  # before the log line
+        names, box = check_unknowns(args.params, _bounds(args.bounds))  # before the log line
         if args.seeds >= 1:
             check_seeds(args.seed0, args.seeds, seed_name="--seed0", count_name="--seeds")
+            config = RunConfig(length_m=args.length_m, lead_in_m=args.lead_in_m, options=options)
+            check_identification(params, names, box, config, TrackSpec(), args.seeds)
         settings = dict(bounds=_bounds(args.bounds), n_seeds=args.seeds, seed0=args.seed0,
                         length_m=args.length_m, lead_in_m=args.lead_in_m,
                         options=options)  # fmt: skip
         if grid is not None:  # every band of the grid must be a valid synthesis before any run
-            from railjax.plan import TrackSpec
-
             for lmin in grid[0]:
                 for lmax in grid[1]:
                     TrackSpec(lambda_min_m=lmin, lambda_max_m=lmax).validate(
