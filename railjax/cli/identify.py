@@ -182,7 +182,7 @@ def run(args) -> int:
 
 
 def _print_report(report: dict) -> None:
-    from railjax.params import UNITS
+    from railjax.identify import _unit_suffix
 
     bound = report["at_bound"]
     info = report["information"]
@@ -198,8 +198,8 @@ def _print_report(report: dict) -> None:
             )
         else:
             note = f"+-{100 * sd[n]:.1f} %"
-        print(f"  {n:<24} {report['start'][n]:.4g} -> {report['values'][n]:.4g} "
-              f"{UNITS.get(n, '1')} (range {lo:g}-{hi:g}; {note})")  # fmt: skip
+        print(f"  {n:<24} {report['start'][n]:.4g} -> {report['values'][n]:.4g}"
+              f"{_unit_suffix(n)} (range {lo:g}-{hi:g}; {note})")  # fmt: skip
     t = report["table2"]
     print(f"Table 2 values inside the seeds' 5-95 % band: {t['inside_band_start']} -> "
           f"{t['inside_band']} of 12")  # fmt: skip
