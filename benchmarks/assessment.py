@@ -22,10 +22,12 @@ import jax.numpy as jnp
 import numpy as np
 
 import railjax
-from railjax.dynamics import prepare
-from railjax.engine import RunConfig, sweep, sweep_chunk
-from railjax.options import ModelOptions
-from railjax.plan import TrackSpec, make_plan
+from railjax.model.dynamics import prepare
+from railjax.model.options import ModelOptions
+from railjax.model.trackspec import TrackSpec
+from railjax.solve.plan import RunConfig, make_plan
+from railjax.solve.simulate import sweep_chunk
+from railjax.solve.sweep import sweep
 
 
 def _temp_bytes(params, config: RunConfig, speed_kmh: float, n_members: int) -> int:

@@ -1,9 +1,9 @@
 """Batch-first against batch-last time-loop carry of one compiled chunk, interleaved, one process.
 
-The engine's chunk (:data:`railjax.engine.sweep_chunk`) is ``vmap`` over members of
-:func:`railjax.integrate.integrate`: the time loop's carry (state and running metrics) has the
+The engine's chunk (:data:`railjax.solve.simulate.sweep_chunk`) is ``vmap`` over members of
+:func:`railjax.solve.integrate.integrate`: the time loop's carry (state and running metrics) has the
 batch axis first, ``(B, 38)``. Two variants with the time loop written outside the ``vmap``, a
-``lax.scan`` over all steps whose body is one step (:func:`railjax.integrate._step_function`,
+``lax.scan`` over all steps whose body is one step (:func:`railjax.solve.integrate._step_function`,
 the very code the engine runs) vmapped over the members:
 
 * ``outer_first``: the carry batch-first, ``vmap(..., in_axes=0, out_axes=0)`` (the control: same
@@ -35,13 +35,15 @@ import jax.numpy as jnp
 import numpy as np
 
 import railjax
-from railjax import conventions as cv
-from railjax.dynamics import prepare
-from railjax.engine import RunConfig, TrackSpec, batch_sharding, make_plan, sweep_chunk
-from railjax.integrate import _finish_metrics, _step_function, _zero_accumulator
-from railjax.options import ModelOptions
-from railjax.track import quality_sigma
-from railjax.units import kmh_to_ms
+from railjax.common.units import kmh_to_ms
+from railjax.model import conventions as cv
+from railjax.model.dynamics import prepare
+from railjax.model.options import ModelOptions
+from railjax.model.spectrum import quality_sigma
+from railjax.model.trackspec import TrackSpec
+from railjax.solve.integrate import _finish_metrics, _step_function, _zero_accumulator
+from railjax.solve.plan import RunConfig, make_plan
+from railjax.solve.simulate import batch_sharding, sweep_chunk
 
 
 def _log(*args):

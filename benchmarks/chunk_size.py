@@ -1,6 +1,6 @@
 """Chunk size of a long sweep: time, XLA memory and process memory per chunk size, one process.
 
-One metrics-only :func:`railjax.engine.sweep` (its defaults: Polach creep, exact flange, the
+One metrics-only :func:`railjax.solve.sweep.sweep` (its defaults: Polach creep, exact flange, the
 default step, QN2 tracks synthesised from seeds inside the compiled call, every host device) of
 ``--members`` members x (``--lead-in-m`` + ``--length-m``) at ``--speed-kmh``, run with each of
 ``--chunks`` as ``chunk_size``. The first call of each chunk size (compile + run) is timed apart;
@@ -31,9 +31,12 @@ import jax.numpy as jnp
 import numpy as np
 
 import railjax
-from railjax.dynamics import prepare
-from railjax.engine import RunConfig, TrackSpec, batch_sharding, make_plan, sweep, sweep_chunk
-from railjax.track import quality_sigma
+from railjax.model.dynamics import prepare
+from railjax.model.spectrum import quality_sigma
+from railjax.model.trackspec import TrackSpec
+from railjax.solve.plan import RunConfig, make_plan
+from railjax.solve.simulate import batch_sharding, sweep_chunk
+from railjax.solve.sweep import sweep
 
 
 def _log(*args):
@@ -83,7 +86,7 @@ def _args(argv):
 
 
 def _config(a) -> RunConfig:
-    from railjax.options import ModelOptions
+    from railjax.model.options import ModelOptions
 
     return RunConfig(
         length_m=a.length_m, lead_in_m=a.lead_in_m, options=ModelOptions(creep_law=a.creep_law)

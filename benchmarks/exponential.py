@@ -21,13 +21,15 @@ import jax.numpy as jnp
 import numpy as np
 
 import railjax
-from railjax.dynamics import prepare
-from railjax.engine import simulate
-from railjax.integrate import integrate
-from railjax.plan import RunConfig, default_step_m, make_plan
-from railjax.reference import simulate_adaptive
-from railjax.track import quality_sigma, sample_alignment
-from railjax.units import kmh_to_ms
+from railjax.common.units import kmh_to_ms
+from railjax.model.dynamics import prepare
+from railjax.model.spectrum import quality_sigma
+from railjax.model.track import sample_alignment
+from railjax.solve.integrate import integrate
+from railjax.solve.plan import RunConfig, make_plan
+from railjax.solve.reference import simulate_adaptive
+from railjax.solve.simulate import simulate
+from railjax.solve.step import default_step_m
 
 
 def _track(seed, length_m):

@@ -1,11 +1,11 @@
 """Is the gradient usable through the exact dead-band flange? AD against central differences.
 
-The tuning objective (``railjax.tune``: mean over seeds of the worst-point rms floor acceleration,
-here without the stability penalty) on QN2 track at 200 km/h, where the leading wheelsets of
-every run reach the flange, with the exact flange (paper eq. (3), kinked at the half clearance)
-and with the smooth softplus hinge. For each: the forward-mode gradient in the log coordinates
-of ``c_yc`` and ``c_xc`` against central differences at several steps ``h``, and the largest
-``|u|`` per run (flange contact at 6 mm).
+The tuning objective (``railjax.studies.tune``: mean over seeds of the worst-point rms floor
+acceleration, here without the stability penalty) on QN2 track at 200 km/h, where the leading
+wheelsets of every run reach the flange, with the exact flange (paper eq. (3), kinked at the half
+clearance) and with the smooth softplus hinge. For each: the forward-mode gradient in the log
+coordinates of ``c_yc`` and ``c_xc`` against central differences at several steps ``h``, and the
+largest ``|u|`` per run (flange contact at 6 mm).
 
     python benchmarks/flange_gradient.py [--seeds 4] [--length-m 300] [--json]
 """
@@ -23,7 +23,8 @@ import jax.numpy as jnp
 import numpy as np
 
 import railjax
-from railjax import tune as T
+from railjax.studies import objective as objective_mod
+from railjax.studies import tune as tune_mod
 
 
 def main(argv=None):
@@ -38,9 +39,9 @@ def main(argv=None):
     params = railjax.load_preset()
     rows = []
     for flange in ("exact", "smooth"):
-        problem = T.tuning_problem(
+        problem = tune_mod.tuning_problem(
             params, ["c_yc", "c_xc"], n_seeds=a.seeds, n_validation_seeds=1,
-            objective=T.Objective(), length_m=a.length_m,
+            objective=objective_mod.Objective(), length_m=a.length_m,
             options=railjax.ModelOptions(creep_law=a.creep_law, flange=flange),
         )  # fmt: skip
         members = problem.members(problem.seeds)

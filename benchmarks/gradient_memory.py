@@ -1,8 +1,8 @@
 """Gradient of the tuning objective: time and memory of reverse and forward mode vs a forward run.
 
-The objective is :mod:`railjax.tune`'s (mean over seeds of the worst-point rms floor acceleration
-at 200 km/h on QN2 track, plus the stability penalty), through the same compiled programs the
-tuner runs: ``problem.compiled("loss")`` (forward objective), ``"value_and_grad"`` in
+The objective is :mod:`railjax.studies.tune`'s (mean over seeds of the worst-point rms floor
+acceleration at 200 km/h on QN2 track, plus the stability penalty), through the same compiled
+programs the tuner runs: ``problem.compiled("loss")`` (forward objective), ``"value_and_grad"`` in
 ``"reverse"`` mode (``jax.grad`` through the checkpointed time loop, memory O(sqrt(steps))) and
 in ``"forward"`` mode (one batched ``jax.jvp`` tangent per parameter, memory independent of the
 length). For each length and parameter count it reports XLA's temporary memory of the compiled
@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import railjax
-from railjax import tune as T
+from railjax.studies import tune as T
 
 PARAMS = ("c_yc", "c_xc", "c_zc", "c_yb", "c_zb", "c_xb")
 """Tuned parameters, the first ``n`` of them: the carbody then the bogie dampers."""

@@ -19,7 +19,8 @@ import jax
 import numpy as np
 
 import railjax
-from railjax.engine import RunConfig, sweep
+from railjax.solve.plan import RunConfig
+from railjax.solve.sweep import sweep
 
 
 def _grid(n_sets: int) -> dict:

@@ -1,7 +1,7 @@
 """Scaling of railjax sweeps: batch size, host devices, simulated length, and compile time.
 
-Every figure is one metrics-only :func:`railjax.engine.sweep` (its defaults: Polach creep, exact
-flange, the default step, QN2 tracks synthesised from seeds inside the compiled call) at one
+Every figure is one metrics-only :func:`railjax.solve.sweep.sweep` (its defaults: Polach creep,
+exact flange, the default step, QN2 tracks synthesised from seeds inside the compiled call) at one
 speed, ``--speed-kmh`` (200), over ``--lead-in-m`` + the evaluated length. The first call of
 each configuration is timed apart (compile + run), then ``--repeats`` runs on fresh seeds,
 median; ``compile_s`` is the sum of JAX's own tracing, lowering and XLA compile timers
@@ -39,8 +39,9 @@ import jax
 import numpy as np
 
 import railjax
-from railjax.engine import RunConfig, make_plan, sweep
-from railjax.units import kmh_to_ms
+from railjax.common.units import kmh_to_ms
+from railjax.solve.plan import RunConfig, make_plan
+from railjax.solve.sweep import sweep
 
 
 def _log(*args):

@@ -20,9 +20,11 @@ import jax
 import numpy as np
 
 import railjax
-from railjax.engine import simulate, simulate_adaptive
-from railjax.track import quality_sigma, sample_alignment
-from railjax.units import kmh_to_ms
+from railjax.common.units import kmh_to_ms
+from railjax.model.spectrum import quality_sigma
+from railjax.model.track import sample_alignment
+from railjax.solve.reference import simulate_adaptive
+from railjax.solve.simulate import simulate
 
 
 def main(argv=None):

@@ -1,10 +1,10 @@
 """Throughput of railjax sweeps of the full non-linear model against three baselines, one process.
 
-Measured: :func:`railjax.engine.sweep` with its defaults (Polach creep, exact flange, RK4,
+Measured: :func:`railjax.solve.sweep.sweep` with its defaults (Polach creep, exact flange, RK4,
 chunks sharded over every host device, tracks synthesised from seeds inside the compiled call),
 ``--seeds`` QN2 tracks x (lead-in + ``--length-m``) at each speed. Each speed runs its own plan
-with its own step (:func:`railjax.plan.default_step_m`, or ``--step-m``), as the speed groups of
-a sweep over several speeds would run it: one program per speed and variant. Baselines on the
+with its own step (:func:`railjax.solve.step.default_step_m`, or ``--step-m``), as the speed groups
+of a sweep over several speeds would run it: one program per speed and variant. Baselines on the
 same model and step as the sweep at that speed, all timed in one loop (repeats outside,
 variants inside, median of ``--repeats``; every variant returns numpy results, so it has
 finished), compared in trajectory·simulated-second per wall-second:
@@ -14,11 +14,11 @@ finished), compared in trajectory·simulated-second per wall-second:
   of ``--scipy-methods`` is tried at rtol 1e-2, 1e-3, ... (atol = 1e-3 rtol) until the
   floor-acceleration max and rms on that stretch are within the sweep's own error against the
   reference (matched accuracy); the fastest such (method, rtol) is the one timed.
-* ``loop``: a Python loop of single-track jitted :func:`railjax.integrate.integrate` runs.
+* ``loop``: a Python loop of single-track jitted :func:`railjax.solve.integrate.integrate` runs.
 * ``vmap``: one ``jit(vmap(integrate))`` over all the tracks on one device (no chunks, no sharding).
 
 The baselines' tracks are made beforehand (the sweep synthesises its own inside the timing).
-Accuracy: the same configuration against :func:`railjax.reference.simulate_adaptive` (Dopri8,
+Accuracy: the same configuration against :func:`railjax.solve.reference.simulate_adaptive` (Dopri8,
 rtol 1e-10, atol 1e-12) on the sweep's first ``--reference-seeds`` tracks, sampled at the same
 step times: relative error of the floor-acceleration max and rms, worst over points and tracks.
 Cost: XLA's ``cost_analysis`` of the vector field under ``vmap`` (parameters as arguments, so
@@ -61,17 +61,20 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 import railjax
-from railjax import conventions as cv
-from railjax.contact import contact_geometry, creepages, flange_force, solve_normal_loads
-from railjax.contact import wheelset_forces as contact_forces
-from railjax.creep import creep_law
-from railjax.dynamics import START_OFFSET_M, evaluate_model, make_vector_field, prepare
-from railjax.engine import RunConfig, TrackSpec, batch_sharding, make_plan, sweep, sweep_chunk
-from railjax.integrate import integrate, rk4_step
-from railjax.reference import outputs_at, simulate_adaptive
-from railjax.track import evaluate as track_evaluate
-from railjax.track import quality_sigma
-from railjax.units import kmh_to_ms
+from railjax.common.units import kmh_to_ms
+from railjax.model import conventions as cv
+from railjax.model.contact import contact_geometry, creepages, flange_force, solve_normal_loads
+from railjax.model.contact import wheelset_forces as contact_forces
+from railjax.model.creep import creep_law
+from railjax.model.dynamics import START_OFFSET_M, evaluate_model, make_vector_field, prepare
+from railjax.model.spectrum import quality_sigma
+from railjax.model.track import evaluate as track_evaluate
+from railjax.model.trackspec import TrackSpec
+from railjax.solve.integrate import integrate, rk4_step
+from railjax.solve.plan import RunConfig, make_plan
+from railjax.solve.reference import outputs_at, simulate_adaptive
+from railjax.solve.simulate import batch_sharding, sweep_chunk
+from railjax.solve.sweep import sweep
 
 RTOL_LADDER = (1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9)
 """solve_ivp tolerances, loosest first: the first one at matched accuracy is a method's fastest."""

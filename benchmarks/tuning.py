@@ -2,13 +2,13 @@
 
 The problem: ``c_yc`` and ``c_xc`` of the reference car, box-bounded, the mean over training
 seeds of the worst-point rms floor acceleration at 200 km/h on QN2 track plus the stability
-penalty (``railjax.tune``), the same seeds and the same compiled forward objective for every
+penalty (``railjax.studies.tune``), the same seeds and the same compiled forward objective for every
 method. Reported per method: the final training objective, the held-out objective at the final
 point, the wall time (compilation included, measured separately for the forward and the
 gradient program) and the number of forward and gradient evaluations.
 
-* gradient: ``railjax.tune.tune`` (adam in log coordinates, ``--steps`` steps, the step with the
-  best held-out objective kept);
+* gradient: ``railjax.studies.tune.tune`` (adam in log coordinates, ``--steps`` steps, the step with
+  the best held-out objective kept);
 * Nelder-Mead: ``scipy.optimize.minimize(method="Nelder-Mead")`` on the same log coordinates,
   at most ``--nm-maxfev`` evaluations;
 * grid: ``--grid`` x ``--grid`` log-spaced points over the bounds, the best kept.
@@ -31,7 +31,7 @@ import numpy as np
 import scipy.optimize
 
 import railjax
-from railjax import tune as T
+from railjax.studies import tune as T
 
 BOUNDS = {"c_yc": (4e3, 6e4), "c_xc": (5e3, 2e5)}
 """Search box [N s/m]: about 1/4 to 4 times the reference lateral damper, 1/5 to 8 times the

@@ -14,7 +14,7 @@ to make, with :func:`configure` (the CLI calls it for itself):
   (``all`` or a count) is read by :func:`configure` when no count is passed.
 * **several processes** (``distributed=True``): :func:`jax.distributed.initialize` joins this
   process to a run over several processes or hosts, also only before JAX's first computation
-  (:mod:`railjax.distributed`); sweeps then split their members by process.
+  (:mod:`railjax.solve.distributed`); sweeps then split their members by process.
 
 Example:
     >>> import railjax
@@ -31,7 +31,7 @@ import warnings
 
 import jax
 
-from railjax.errors import ConfigError
+from railjax.common.errors import ConfigError
 
 ENV_HOST_DEVICES = "RAILJAX_HOST_DEVICES"
 
@@ -45,7 +45,7 @@ class RuntimeInfo:
         devices: number of local devices JAX uses (CPU devices on a CPU host).
         requested_devices: the count asked for, or ``None``.
         max_memory_gb: memory limit of the resource guard [GB] (``None``: none, the physical
-            memory is unknown), see :mod:`railjax.resources`.
+            memory is unknown), see :mod:`railjax.common.resources`.
         max_steps: integration steps allowed per member.
         max_total_steps: trajectory-steps allowed per job.
         process_id: this process in a distributed run (0 alone).
@@ -97,23 +97,23 @@ def configure(
             effect before JAX's first computation; afterwards a :class:`RuntimeWarning` says so.
         float64: enable ``jax_enable_x64`` (railjax's drivers require it).
         max_memory_gb: memory limit [GB = 1e9 B] of the resource guard
-            (:mod:`railjax.resources`): jobs estimated above it are refused before they
+            (:mod:`railjax.common.resources`): jobs estimated above it are refused before they
             allocate. Default (never set): half the physical memory.
         max_steps: integration steps allowed per member (default 1e9).
         max_total_steps: trajectory-steps (members x steps) allowed per job (default 1e13).
         distributed: ``True`` (settings from the environment or the cluster scheduler) or a
-            :class:`railjax.distributed.ClusterSpec`: join a run over several processes or hosts
-            (:mod:`railjax.distributed`), before JAX's first computation; ``None``/``False``:
-            this process alone. Raises :class:`ConfigError` when it cannot join.
+            :class:`railjax.solve.distributed.ClusterSpec`: join a run over several processes or
+            hosts (:mod:`railjax.solve.distributed`), before JAX's first computation;
+            ``None``/``False``: this process alone. Raises :class:`ConfigError` when it cannot join.
 
     The three limits hold for the process until changed again; ``None`` leaves one as it is
-    (``railjax.resources.set_limits(max_memory_gb=None)`` restores the default), and
-    ``with railjax.resources.limits(...)`` changes them for one block.
+    (``railjax.common.resources.set_limits(max_memory_gb=None)`` restores the default), and
+    ``with railjax.common.resources.limits(...)`` changes them for one block.
 
     Returns:
         :class:`RuntimeInfo` with the settings now in force.
     """
-    from railjax import resources
+    from railjax.common import resources
 
     given = {"max_memory_gb": max_memory_gb, "max_steps": max_steps,
              "max_total_steps": max_total_steps}  # fmt: skip
@@ -135,7 +135,7 @@ def configure(
             )
     process_id, processes = 0, 1
     if cluster is not None:
-        from railjax import distributed as dist
+        from railjax.solve import distributed as dist
 
         process_id, processes = dist.initialize(cluster)
     return RuntimeInfo(
@@ -149,10 +149,10 @@ def configure(
 
 
 def _cluster(distributed):
-    """The :class:`~railjax.distributed.ClusterSpec` asked for, or ``None`` (no import before)."""
+    """The :class:`~railjax.solve.distributed.ClusterSpec` asked for, or ``None``."""
     if distributed is None or distributed is False:
         return None
-    from railjax.distributed import ClusterSpec
+    from railjax.solve.distributed import ClusterSpec
 
     if distributed is True:
         return ClusterSpec()
@@ -161,12 +161,3 @@ def _cluster(distributed):
             f"distributed must be True, False or a ClusterSpec, got {type(distributed).__name__}"
         )
     return distributed
-
-
-def require_float64() -> None:
-    """Raise :class:`ConfigError` unless float64 is on (called by every driver)."""
-    if not jax.config.jax_enable_x64:
-        raise ConfigError(
-            "railjax needs float64: call railjax.configure() (or set JAX_ENABLE_X64=1) "
-            "before building parameters"
-        )

@@ -20,6 +20,6 @@ def params():
 @pytest.fixture(scope="session")
 def patch(params):
     """Contact patch and Kalker coefficients of the reference car."""
-    from railjax.creep import contact_patch
+    from railjax.model.creep import contact_patch
 
     return jax.jit(contact_patch)(params)

@@ -1,4 +1,5 @@
-"""Tests of railjax.assess: EN 12299 weightings and comfort, Sperling, EN 14363 quantities."""
+"""Tests of railjax.analysis.series_assessment: EN 12299 weightings and comfort, Sperling, EN 14363
+quantities."""
 
 import dataclasses
 
@@ -8,7 +9,29 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from railjax import assess
+from railjax.analysis import safety as safety_mod
+from railjax.analysis import series_assessment
+from railjax.analysis.comfort import (
+    analog_response,
+    apply_weighting,
+    bilinear_section,
+    continuous_comfort,
+    nmv_lateral,
+    sperling_weighting,
+    sperling_wz_periodogram,
+    sperling_wz_welch,
+    wb_sections,
+    wd_sections,
+    weighting_filter,
+    weighting_sections,
+)
+from railjax.analysis.safety import (
+    instability_filter,
+    instability_rms,
+    prudhomme_limit,
+    sliding_mean_distance,
+    sum_y_2m_max,
+)
 
 # Frequencies of the weighting checks [Hz]: 0.1-40 Hz, across both corners of Wd and Wb.
 CHECK_HZ = np.array([0.1, 0.3, 0.8, 2.0, 3.0, 5.0, 10.0, 16.0, 25.0, 40.0])
@@ -20,9 +43,9 @@ CHECK_HZ = np.array([0.1, 0.3, 0.8, 2.0, 3.0, 5.0, 10.0, 16.0, 25.0, 40.0])
 @pytest.mark.parametrize("fs", [100.0, 200.0])
 @pytest.mark.parametrize("kind", ["wd", "wb"])
 def test_weighting_matches_analog(kind, fs):
-    sos = assess.weighting_filter(kind, fs)
+    sos = weighting_filter(kind, fs)
     _, h = signal.sosfreqz(sos, worN=CHECK_HZ, fs=fs)
-    ha = assess.analog_response(assess.weighting_sections(kind), CHECK_HZ)
+    ha = analog_response(weighting_sections(kind), CHECK_HZ)
     # The brief's accuracy: magnitude within 1 % from 0.1 to 40 Hz at the save rates.
     np.testing.assert_allclose(np.abs(h), np.abs(ha), rtol=0.01)
 
@@ -32,15 +55,15 @@ def test_weighting_accuracy_up_to_0p4_fs():
     for kind in ("wd", "wb"):
         for fs in (100.0, 137.0, 222.2, 500.0):
             f = np.geomspace(0.1, 0.4 * fs, 300)
-            _, h = signal.sosfreqz(assess.weighting_filter(kind, fs), worN=f, fs=fs)
-            ha = assess.analog_response(assess.weighting_sections(kind), f)
+            _, h = signal.sosfreqz(weighting_filter(kind, fs), worN=f, fs=fs)
+            ha = analog_response(weighting_sections(kind), f)
             np.testing.assert_allclose(np.abs(h), np.abs(ha), rtol=0.01)
 
 
 @pytest.mark.parametrize("fs", [100.0, 200.0])
 def test_matched_design_is_stable_and_minimum_phase(fs):
     for kind in ("wd", "wb"):
-        sos = assess.weighting_filter(kind, fs)
+        sos = weighting_filter(kind, fs)
         z, p, _ = signal.sos2zpk(sos)
         assert np.all(np.abs(p) < 1.0)
         # Zeros inside or on the circle (the high-pass's double zero at z = 1 sits on it).
@@ -48,24 +71,24 @@ def test_matched_design_is_stable_and_minimum_phase(fs):
 
 
 def test_analog_weightings_limits():
-    wd = np.abs(assess.analog_response(assess.wd_sections(), [1e-3, 1.0, 2e3]))
-    wb = np.abs(assess.analog_response(assess.wb_sections(), [1e-3, 1.0]))
+    wd = np.abs(analog_response(wd_sections(), [1e-3, 1.0, 2e3]))
+    wb = np.abs(analog_response(wb_sections(), [1e-3, 1.0]))
     # Band-limited: zero at DC and far above 100 Hz; Wd flat (~1) in the pass band below 2 Hz.
     assert wd[0] < 1e-4 and wd[2] < 1e-3
     assert abs(wd[1] - 1.0) < 0.12
     # Wb's upward step: gain K = 0.4 below 2.5 Hz (ISO 8041: 1.024 (2.5/4)^2 = 0.4).
     assert abs(wb[1] - 0.4) < 0.02
-    step = [s for s in assess.wb_sections() if s.name == "upward_step"][0]
-    hi = np.abs(assess.analog_response([step], [1e4]))[0]
+    step = [s for s in wb_sections() if s.name == "upward_step"][0]
+    hi = np.abs(analog_response([step], [1e4]))[0]
     assert abs(hi - 1.024) < 1e-6
 
 
 @pytest.mark.parametrize("fs", [100.0, 200.0])
 def test_bilinear_sections_match_scipy(fs):
-    for sec in assess.wd_sections() + assess.wb_sections():
+    for sec in wd_sections() + wb_sections():
         if sec.f_hz >= fs / 2:
             continue
-        row = assess.bilinear_section(sec, fs)
+        row = bilinear_section(sec, fs)
         # scipy's bilinear_zpk with the pre-warped rate 'fs' = pi f / tan(pi f / fs).
         z, p, k = signal.tf2zpk(np.trim_zeros(np.asarray(sec.b), "f"), sec.a)
         fs_w = np.pi * sec.f_hz / np.tan(np.pi * sec.f_hz / fs)
@@ -75,18 +98,16 @@ def test_bilinear_sections_match_scipy(fs):
         _, h_ref = signal.sosfreqz(ref, worN=f, fs=fs)
         np.testing.assert_allclose(h, h_ref, rtol=1e-9)
         # Pre-warping: the characteristic frequency maps exactly.
-        np.testing.assert_allclose(
-            abs(h[2]), abs(assess.analog_response([sec], sec.f_hz)), rtol=1e-9
-        )
+        np.testing.assert_allclose(abs(h[2]), abs(analog_response([sec], sec.f_hz)), rtol=1e-9)
 
 
 def test_plain_bilinear_wd_loses_the_high_band():
     # Why 'matched' is the default: the spec's bilinear Wd is good at low f, far off at 40 Hz.
     fs = 100.0
-    sos = assess.weighting_filter("wd", fs, method="bilinear")
+    sos = weighting_filter("wd", fs, method="bilinear")
     f = np.array([0.5, 2.0, 5.0, 40.0])
     _, h = signal.sosfreqz(sos, worN=f, fs=fs)
-    err = np.abs(h) / np.abs(assess.analog_response(assess.wd_sections(), f)) - 1.0
+    err = np.abs(h) / np.abs(analog_response(wd_sections(), f)) - 1.0
     assert np.all(np.abs(err[:3]) < 0.01)
     assert err[3] < -0.5
 
@@ -95,11 +116,11 @@ def test_plain_bilinear_wd_loses_the_high_band():
 def test_weighted_sinusoid_rms(fs):
     a0, t_settle, t_end = 0.5, 10.0, 40.0
     t = np.arange(0.0, t_end, 1.0 / fs)
-    sos = assess.weighting_filter("wd", fs)
+    sos = weighting_filter("wd", fs)
     for f0 in (0.8, 3.0, 12.0, 30.0):
-        y = np.asarray(assess.apply_weighting(sos, a0 * np.sin(2 * np.pi * f0 * t)))
+        y = np.asarray(apply_weighting(sos, a0 * np.sin(2 * np.pi * f0 * t)))
         rms = np.sqrt(np.mean(y[int(t_settle * fs) :] ** 2))  # 30 s: whole periods of each f0
-        expect = np.abs(assess.analog_response(assess.wd_sections(), f0)) * a0 / np.sqrt(2)
+        expect = np.abs(analog_response(wd_sections(), f0)) * a0 / np.sqrt(2)
         # 1 %: the filter's magnitude accuracy; the transient has decayed after 10 s.
         np.testing.assert_allclose(rms, expect, rtol=0.01)
 
@@ -107,38 +128,36 @@ def test_weighted_sinusoid_rms(fs):
 def test_apply_weighting_equals_scipy_sosfilt():
     rng = np.random.default_rng(0)
     x = rng.standard_normal((2, 500))
-    sos = assess.weighting_filter("wb", 150.0)
+    sos = weighting_filter("wb", 150.0)
     # Same recursion, two implementations: equal to rounding.
     np.testing.assert_allclose(
-        assess.apply_weighting(sos, x), signal.sosfilt(sos, x, axis=-1), rtol=1e-10, atol=1e-12
+        apply_weighting(sos, x), signal.sosfilt(sos, x, axis=-1), rtol=1e-10, atol=1e-12
     )
 
 
 def test_apply_weighting_jit_vmap_axis():
     rng = np.random.default_rng(1)
     x = jnp.asarray(rng.standard_normal((3, 400)))
-    sos = assess.weighting_filter("wd", 100.0)
-    loop = jnp.stack([assess.apply_weighting(sos, xi) for xi in x])
-    jitted = jax.jit(assess.apply_weighting)(sos, x)
-    vmapped = jax.vmap(assess.apply_weighting, in_axes=(None, 0))(sos, x)
+    sos = weighting_filter("wd", 100.0)
+    loop = jnp.stack([apply_weighting(sos, xi) for xi in x])
+    jitted = jax.jit(apply_weighting)(sos, x)
+    vmapped = jax.vmap(apply_weighting, in_axes=(None, 0))(sos, x)
     # Same recursion; XLA may fuse the multiply-adds differently: equal to ~1e-13 of the signal.
     np.testing.assert_allclose(jitted, loop, rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(vmapped, loop, rtol=1e-10, atol=1e-12)
     # Time on axis 0 of an (n, 3) array (the Series layout) gives the same numbers.
-    np.testing.assert_allclose(
-        assess.apply_weighting(sos, x.T, axis=0), loop.T, rtol=1e-10, atol=1e-12
-    )
+    np.testing.assert_allclose(apply_weighting(sos, x.T, axis=0), loop.T, rtol=1e-10, atol=1e-12)
 
 
 def test_unknown_choices_raise():
     with pytest.raises(ValueError, match="unknown weighting"):
-        assess.weighting_filter("wx", 100.0)
+        weighting_filter("wx", 100.0)
     with pytest.raises(ValueError, match="unknown discretisation"):
-        assess.weighting_filter("wd", 100.0, method="euler")
+        weighting_filter("wd", 100.0, method="euler")
     with pytest.raises(ValueError, match="no block"):
-        assess.nmv_lateral(jnp.zeros(100), 100.0)
+        nmv_lateral(jnp.zeros(100), 100.0)
     with pytest.raises(ValueError, match="instability band"):
-        assess.instability_filter(20.0, 9.0)
+        instability_filter(20.0, 9.0)
 
 
 # --- comfort -------------------------------------------------------------------------------------
@@ -159,19 +178,19 @@ def test_nmv_from_blocks_of_known_rms():
     x_tail = np.concatenate([x, np.full(int(2 * fs), 5.0)])
     # Linear-interpolation percentile of 20 values: rank 0.95 * 19 = 18.05 -> 0.19 + 0.05 * 0.01.
     expect = 6.0 * (0.19 + 0.05 * 0.01)
-    np.testing.assert_allclose(assess.nmv_lateral(x_tail, fs), expect, rtol=1e-12)
+    np.testing.assert_allclose(nmv_lateral(x_tail, fs), expect, rtol=1e-12)
     # Harrell-Davis estimates the same quantile with an O(1/n) offset: 2 % above it for n = 20.
-    np.testing.assert_allclose(assess.nmv_lateral(x, fs, smooth=True), expect, rtol=0.03)
+    np.testing.assert_allclose(nmv_lateral(x, fs, smooth=True), expect, rtol=0.03)
     # Equal blocks: both estimators return that rms exactly (the weights sum to 1).
     same = _blocks_of_known_rms(np.full(7, 0.3), fs, block_s)
-    np.testing.assert_allclose(assess.nmv_lateral(same, fs, smooth=True), 1.8, rtol=1e-12)
-    np.testing.assert_allclose(assess.nmv_lateral(same, fs), 1.8, rtol=1e-12)
+    np.testing.assert_allclose(nmv_lateral(same, fs, smooth=True), 1.8, rtol=1e-12)
+    np.testing.assert_allclose(nmv_lateral(same, fs), 1.8, rtol=1e-12)
 
 
 def test_continuous_comfort_trailing_window():
     fs, block_s = 50.0, 5.0
     rms = np.array([0.1, 0.4, 0.2])
-    cc = np.asarray(assess.continuous_comfort(_blocks_of_known_rms(rms, fs, block_s), fs))
+    cc = np.asarray(continuous_comfort(_blocks_of_known_rms(rms, fs, block_s), fs))
     nb = int(block_s * fs)
     # A window ending at a block's last sample covers exactly that block.
     np.testing.assert_allclose(cc[nb - 1 :: nb], rms, rtol=1e-10)
@@ -186,13 +205,16 @@ def test_continuous_comfort_trailing_window():
 def test_sperling_weighting_limits():
     # B(f) -> 0.588 sqrt(1.911) f at low f and -> 0.588 * 0.25 / 0.0368 / f at high f.
     np.testing.assert_allclose(
-        assess.sperling_weighting(1e-3, lateral=False), 0.588 * np.sqrt(1.911) * 1e-3, rtol=1e-4
+        sperling_weighting(1e-3, lateral=False),
+        0.588 * np.sqrt(1.911) * 1e-3,
+        rtol=1e-4,
     )
     np.testing.assert_allclose(
-        assess.sperling_weighting(1e4, lateral=False), 0.588 * 0.25 / 0.0368 / 1e4, rtol=1e-3
+        sperling_weighting(1e4, lateral=False), 0.588 * 0.25 / 0.0368 / 1e4, rtol=1e-3
     )
     np.testing.assert_allclose(
-        assess.sperling_weighting(3.0) / assess.sperling_weighting(3.0, lateral=False), 1.25
+        sperling_weighting(3.0) / sperling_weighting(3.0, lateral=False),
+        1.25,
     )
 
 
@@ -203,13 +225,11 @@ def test_sperling_single_harmonic(f0):
     fs, a0 = 200.0, 0.3
     t = np.arange(0.0, 64.0, 1.0 / fs)
     a = a0 * np.sin(2 * np.pi * f0 * t)
-    expect = (100.0 * a0 * assess.sperling_weighting(f0) / np.sqrt(2.0)) ** 0.3
+    expect = (100.0 * a0 * sperling_weighting(f0) / np.sqrt(2.0)) ** 0.3
     # Periodogram: f0 on a bin, no leakage: exact to rounding.
-    np.testing.assert_allclose(
-        assess.sperling_wz_periodogram(jnp.asarray(a), fs), expect, rtol=1e-9
-    )
+    np.testing.assert_allclose(sperling_wz_periodogram(jnp.asarray(a), fs), expect, rtol=1e-9)
     # Welch (Hann, 8 s): leakage into the two neighbouring 0.125 Hz bins, where B differs a little.
-    np.testing.assert_allclose(assess.sperling_wz_welch(a, fs), expect, rtol=1e-3)
+    np.testing.assert_allclose(sperling_wz_welch(a, fs), expect, rtol=1e-3)
 
 
 # --- EN 14363 ------------------------------------------------------------------------------------
@@ -227,14 +247,14 @@ def test_sliding_mean_ramp_and_step(speed_kmh):
     # 14.4 and 7.2 spacings (the fractional part of the kernel is exercised too).
     fs, w = 200.0, 2.0
     d, ramp, s = _sampled(speed_kmh, fs, 40.0, lambda d: 1e3 * d)
-    m = np.asarray(assess.sliding_mean_distance(ramp, s, w))
+    m = np.asarray(sliding_mean_distance(ramp, s, w))
     end = d[len(d) - len(m) :]  # output i belongs to the window ending at sample i + L - 1
     # The mean of a ramp over the trailing 2 m is its value 1 m back: exact for linear data.
     np.testing.assert_allclose(m, 1e3 * (end - 1.0), rtol=1e-10)
 
     f0, d_step = 30e3, 20.0
     _, step, _ = _sampled(speed_kmh, fs, 40.0, lambda d: np.where(d >= d_step, f0, 0.0))
-    m = np.asarray(assess.sliding_mean_distance(step, s, w))
+    m = np.asarray(sliding_mean_distance(step, s, w))
     # The sampled step is the interpolant's ramp over one spacing, centred at d_mid; the mean ramps
     # linearly from 0 to f0 over the 2 m after it, within f0 s / (8 w) where a window end cuts it.
     d_mid = d[np.argmax(d >= d_step)] - s / 2
@@ -249,11 +269,11 @@ def test_sum_y_and_y_over_q_2m():
     sum_y = np.zeros((n, 4))
     sum_y[:, 1] = -20e3  # steady: its 2 m mean is itself
     sum_y[100, 2] = 80e3  # a one-sample spike: 2 m of mean spread it to 80e3 * s / 2 m
-    out = np.asarray(assess.sum_y_2m_max(jnp.asarray(sum_y), s))
+    out = np.asarray(sum_y_2m_max(jnp.asarray(sum_y), s))
     np.testing.assert_allclose(out, [0.0, 20e3, 80e3 * s / 2.0, 0.0], rtol=1e-12, atol=1e-9)
     q = np.full((n, 4, 2), 60e3)
     y = 0.5 * q * np.array([1.0, -1.0])  # Y/Q = +-0.5 on the two wheels
-    yq = np.asarray(assess.y_over_q_2m_max(jnp.asarray(y), jnp.asarray(q), s))
+    yq = np.asarray(safety_mod.y_over_q_2m_max(jnp.asarray(y), jnp.asarray(q), s))
     assert yq.shape == (4, 2)
     np.testing.assert_allclose(yq, 0.5, rtol=1e-12)
 
@@ -267,7 +287,7 @@ def test_instability_rms_with_and_without_hunting():
     sum_y[:, 0] = amp * np.sin(2 * np.pi * f_h * t) + out_of_band
     sum_y[:, 1] = out_of_band
     start = int(2.0 * fs)  # 2 s for the band-pass transient to settle
-    r = np.asarray(assess.instability_rms(jnp.asarray(sum_y), fs, f_h, v / fs, start=start))
+    r = np.asarray(instability_rms(jnp.asarray(sum_y), fs, f_h, v / fs, start=start))
     # A harmonic at f_h: rms A / sqrt 2; 1 %: 100 m windows hold a non-integer number of periods.
     np.testing.assert_allclose(r[0], amp / np.sqrt(2.0), rtol=0.01)
     # Out-of-band content alone (0.7 and 20 Hz, 3-7 Hz pass band): < 1 % of it.
@@ -277,7 +297,7 @@ def test_instability_rms_with_and_without_hunting():
 
 def test_prudhomme_limit_of_the_preset(params):
     # Spec §4: 48.4 kN for the reference car (10 + 2 Q0 / 3 with 2 Q0 the axle load in kN).
-    assert abs(float(assess.prudhomme_limit(params)) / 1e3 - 48.4) <= 0.05
+    assert abs(float(prudhomme_limit(params)) / 1e3 - 48.4) <= 0.05
 
 
 # --- one run -------------------------------------------------------------------------------------
@@ -302,7 +322,7 @@ def test_assess_series_keys_and_values(params):
     sum_y[:, 0] = 8e3 * np.sin(2 * np.pi * f_h * t)
     q = np.full((n, 4, 2), 57e3)
     ser = _FakeSeries(t, v * t, acc, sum_y, 0.1 * q, q)
-    out = assess.assess_series(ser, params, 200.0, hunting_hz=f_h, start_m=v * 2.0)
+    out = series_assessment.assess_series(ser, params, 200.0, hunting_hz=f_h, start_m=v * 2.0)
     for key in ("nmv_y", "cc_y_max", "wz_y"):
         assert out[key].shape == (3,)
     safety = out["safety"]
@@ -315,7 +335,7 @@ def test_assess_series_keys_and_values(params):
     ):
         assert key in safety
     assert out["fs_hz"] == pytest.approx(fs)
-    w1 = np.abs(assess.analog_response(assess.wd_sections(), 1.0))
+    w1 = np.abs(analog_response(wd_sections(), 1.0))
     # 1 Hz harmonic: N_MV = 6 |Wd| A / sqrt 2 (1 %: filter accuracy); no signal at the rear.
     np.testing.assert_allclose(
         out["nmv_y"][:2], 6 * w1 * 0.2 / np.sqrt(2) * np.array([1, 0.5]), rtol=0.01
@@ -343,7 +363,7 @@ def test_smooth_nmv_gradient_matches_central_differences():
 
     def nmv(scale):
         a = scale * envelope * jnp.sin(2 * np.pi * 1.3 * t) + 0.02 * scale**2 * jnp.cos(7 * t)
-        return assess.nmv_lateral(a, fs, smooth=True)
+        return nmv_lateral(a, fs, smooth=True)
 
     vg = jax.jit(jax.value_and_grad(nmv))
     s0, h = 0.3, 1e-5

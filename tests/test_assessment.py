@@ -1,4 +1,4 @@
-"""railjax.assessment on hand-made sweeps (tests/test_results.py): no simulation.
+"""railjax.studies.sweep_assessment on hand-made sweeps (tests/test_results.py): no simulation.
 
 One assessment of the synthetic sweep is shared by the module (one compilation per speed); the
 hunting frequency is stubbed so that no modal analysis runs, and counted.
@@ -12,10 +12,18 @@ import numpy as np
 import pytest
 from test_results import NS, SPEEDS, _plan, synthetic_sweep
 
-from railjax import assess, assessment, jsonio, results
-from railjax.params import load_preset, with_values
-from railjax.stats import percentile_band
-from railjax.vary import parameter_design
+import railjax.analysis.modes
+from railjax.analysis import safety as safety_mod
+from railjax.analysis import series_assessment
+from railjax.analysis.stats import percentile_band
+from railjax.common import jsonio
+from railjax.io.results import load_dataset, save_dataset, sweep_to_dataset
+from railjax.io.summary import summarise
+from railjax.model.params import with_values
+from railjax.model.presets import load_preset
+from railjax.model.vary import parameter_design
+from railjax.solve import samples
+from railjax.studies import sweep_assessment as assessment
 
 F_HUNT = np.array([5.0, 6.0])  # stub hunting frequency per speed [Hz]
 
@@ -38,7 +46,7 @@ def assessed(params):
     res = synthetic_sweep()
     calls = []
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(assess, "hunting_frequencies", _stub_hunting(calls))
+        mp.setattr(railjax.analysis.modes, "hunting_frequencies", _stub_hunting(calls))
         a = assessment.assess_sweep(res, params)
     return res, a, calls
 
@@ -55,7 +63,7 @@ def test_member_by_member_equals_assess_series(assessed, params):
     # One modal analysis for all speeds (not one per speed or seed).
     assert len(calls) == 1 and calls[0].tolist() == SPEEDS.tolist()
     np.testing.assert_array_equal(a.hunting_hz, F_HUNT)
-    keep = results.evaluated_samples(res.plan, res.series.acc.shape[3])
+    keep = samples.evaluated_samples(res.plan, res.series.acc.shape[3])
     start_m = float(res.series.distance[0, 0, 0][keep][0])
     diverged = res.metrics.diverged
     for name in assessment.MEMBER_VARIABLES:
@@ -63,7 +71,7 @@ def test_member_by_member_equals_assess_series(assessed, params):
     # assess_series on the first two seeds of both qualities, one speed (one save grid) a call.
     for iv in range(NS):
         batch = jax.tree_util.tree_map(lambda x, iv=iv: x[:, iv, :2], res.series)
-        ref = assess.assess_series(
+        ref = series_assessment.assess_series(
             batch, params, SPEEDS[iv], hunting_hz=F_HUNT[iv], start_m=start_m
         )
         sf = ref["safety"]
@@ -77,13 +85,13 @@ def test_member_by_member_equals_assess_series(assessed, params):
         ):
             np.testing.assert_allclose(getattr(a, name)[:, iv, :2], want, rtol=1e-10, err_msg=name)
     assert np.isfinite(a.nmv_y[~diverged]).all() and np.isfinite(a.instability_rms[~diverged]).all()
-    assert float(a.prudhomme_limit) == pytest.approx(float(assess.prudhomme_limit(params)))
+    assert float(a.prudhomme_limit) == pytest.approx(float(safety_mod.prudhomme_limit(params)))
     assert a.notes == ()
 
 
 def test_summary_and_dataset(assessed, params, tmp_path):
     res, a, _ = assessed
-    summary = results.summarise(res, assessment=a)
+    summary = summarise(res, assessment=a)
     text = jsonio.dumps(summary)  # strict JSON
     run = json.loads(text)["runs"][NS]  # QN2, 100 km/h: holds the diverged member (1, 0, 3)
     ok = ~res.metrics.diverged[1, 0]
@@ -104,7 +112,7 @@ def test_summary_and_dataset(assessed, params, tmp_path):
     assert sf["y_over_q_2m_max"]["p95"] == pytest.approx(np.percentile(yq[ok], 95.0))
     assert sf["y_over_q_limit"] == 0.8
     assert sf["instability_limit_kn"] == pytest.approx(sf["prudhomme_limit_kn"] / 2)
-    ds = results.sweep_to_dataset(res, params, assessment=a)
+    ds = sweep_to_dataset(res, params, assessment=a)
     assert ds.nmv_y.dims == ("quality", "speed", "seed", "point")
     assert ds.sum_y_2m_max.dims == ("quality", "speed", "seed", "wheelset")
     assert ds.y_over_q_2m_max.dims == ("quality", "speed", "seed", "wheelset", "wheel")
@@ -112,7 +120,7 @@ def test_summary_and_dataset(assessed, params, tmp_path):
     for name in (*assessment.MEMBER_VARIABLES, "prudhomme_limit", "y_over_q_limit"):
         assert {"units", "long_name"} <= set(ds[name].attrs), name
     assert ds.sum_y_2m_max.attrs["units"] == "N" and ds.nmv_y.attrs["units"] == "1"
-    back = results.load_dataset(results.save_dataset(ds, tmp_path / "a.nc"))
+    back = load_dataset(save_dataset(ds, tmp_path / "a.nc"))
     np.testing.assert_array_equal(back.instability_rms.values, a.instability_rms)
     assert back.attrs["assessment_notes"] == []
 
@@ -121,10 +129,10 @@ def test_short_record_gives_null(params, monkeypatch):
     def no_modes(*_):
         raise AssertionError("no modal analysis when no 100 m window fits")
 
-    monkeypatch.setattr(assess, "hunting_frequencies", no_modes)
+    monkeypatch.setattr(railjax.analysis.modes, "hunting_frequencies", no_modes)
     res = _shortened(synthetic_sweep(), 60.0)  # 2.2 s at 100 km/h, 1.1 s at 200 km/h
     a = assessment.assess_sweep(res, params)
-    run = json.loads(jsonio.dumps(results.summarise(res, assessment=a)))["runs"][0]
+    run = json.loads(jsonio.dumps(summarise(res, assessment=a)))["runs"][0]
     none = {"median": None, "p5": None, "p95": None}
     assert run["comfort"]["centre"]["nmv_y"] == none and run["comfort"]["rear"]["cc_y_max"] == none
     assert run["safety"]["instability_rms_kn"] == none
@@ -150,9 +158,9 @@ def test_parameter_sets(params):
         for name in assessment.MEMBER_VARIABLES:
             np.testing.assert_allclose(getattr(a, name)[k], getattr(one, name), equal_nan=True)
         assert a.prudhomme_limit[k] == one.prudhomme_limit
-    ds = results.sweep_to_dataset(both, params, assessment=a)
+    ds = sweep_to_dataset(both, params, assessment=a)
     assert ds.prudhomme_limit.dims == ("m_c",) and ds.hunting_frequency.dims == ("m_c", "speed")
     assert ds.nmv_y.dims == ("m_c", "quality", "speed", "seed", "point")
-    assert results.summarise(both, assessment=a)["runs"][0]["safety"]["prudhomme_limit_kn"] == (
+    assert summarise(both, assessment=a)["runs"][0]["safety"]["prudhomme_limit_kn"] == (
         pytest.approx(a.prudhomme_limit[0] / 1e3)
     )

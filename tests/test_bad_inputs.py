@@ -27,11 +27,13 @@ import pytest
 
 import railjax
 from railjax.cli import build_parser, main
-from railjax.errors import ConfigError, ParameterError, PresetError
-from railjax.params import UNITS, load_preset, parameter_names, preset_metadata, with_values
-from railjax.plan import RunConfig, make_plan
-from railjax.track import Track, TrackError
-from railjax.validate import SEED_LIMIT, check_seeds
+from railjax.common.checks import SEED_LIMIT, check_seeds
+from railjax.common.errors import ConfigError, ParameterError, PresetError
+from railjax.model.params import UNITS, parameter_names, with_values
+from railjax.model.presets import load_preset, preset_metadata
+from railjax.model.spectrum import TrackError
+from railjax.model.track import Track
+from railjax.solve.plan import RunConfig, make_plan
 
 ROOT = Path(__file__).resolve().parents[1]
 # The smallest simulate run of tests/test_cli_simulate.py; bad input never gets to run it.
@@ -219,7 +221,7 @@ def test_preset_errors_are_parameter_errors_and_pickle():
 
 def test_a_good_preset_file_and_a_shipped_name_still_load(tmp_path, params):
     path = _write_preset(tmp_path, json.dumps(_reference_doc()))
-    assert railjax.params.to_dict(load_preset(path)) == railjax.params.to_dict(params)
+    assert railjax.model.params.to_dict(load_preset(path)) == railjax.model.params.to_dict(params)
     # A plain shipped name means the shipped preset even beside a file of that name.
     (tmp_path / "dumitriu2016").write_text("not json")
     cwd = os.getcwd()
@@ -271,7 +273,7 @@ def test_bad_set_after_a_good_preset_file_is_not_blamed_on_the_file(tmp_path, ca
         (lambda p: with_values(p, mu="dry"), ParameterError, "mu: 'dry' is not a number"),
         (lambda p: with_values(p, mu=None), ParameterError, "is not a number"),
         (lambda p: with_values(p, m_c=True), ParameterError, "is not a number"),
-        (lambda p: railjax.params.from_dict({"m_cc": 1.0}), ParameterError, "nearest: m_c"),
+        (lambda p: railjax.model.params.from_dict({"m_cc": 1.0}), ParameterError, "nearest: m_c"),
     ],
     ids=["load-unknown", "load-not-number", "with-unknown", "with-str", "with-none", "with-bool",
          "from-dict-unknown"],
@@ -356,7 +358,7 @@ def test_traced_values_pass_through_and_vary_sets_name_the_set(params):
     f = jax.jit(lambda c: with_values(params, c_yc=c).dampers.c_yc)
     assert float(f(-1.0)) == -1.0
     # ...while a vary design names the offending set.
-    from railjax.vary import parameter_design, parameter_sets
+    from railjax.model.vary import parameter_design, parameter_sets
 
     with pytest.raises(ParameterError, match="vary set .*conicity"):
         parameter_sets(params, parameter_design({"conicity": [0.1, 1.0]}))
@@ -453,8 +455,8 @@ def test_bad_seed_range_api(args, reason):
 
 @pytest.mark.parametrize("seed0", [-3, 2**63, SEED_LIMIT - 1, 1.0])
 def test_sweep_and_tuning_problem_refuse_bad_seeds_before_compiling(params, seed0):
-    from railjax.engine import sweep
-    from railjax.tune import tuning_problem
+    from railjax.solve.sweep import sweep
+    from railjax.studies.tune import tuning_problem
 
     with pytest.raises(ConfigError, match="seed0"):
         sweep(params, speeds_kmh=[100.0], n_seeds=2, seed0=seed0, length_m=50.0)
@@ -609,22 +611,22 @@ def no_work(monkeypatch):
     """Replace every stage that would allocate or compile by one that fails the test."""
     import scipy.interpolate
 
-    import railjax.engine
-    import railjax.paper.study
-    import railjax.track
-    import railjax.tune
+    import railjax.model.track
+    import railjax.solve.sweep
+    import railjax.studies.paper.study
+    import railjax.studies.tune
 
     def boom(*args, **kwargs):
         raise AssertionError("the guard should have refused before this stage")
 
     for module, name in [
-        (railjax.track, "_grid_sizes"),
+        (railjax.model.track, "_grid_sizes"),
         (scipy.interpolate, "CubicSpline"),
-        (railjax.engine, "_run_chunks"),
-        (railjax.engine, "_integrate_jit"),
-        (railjax.engine, "_many_jit"),
-        (railjax.tune, "minimise"),
-        (railjax.paper.study, "reference_sweep"),
+        (railjax.solve.sweep, "run_chunks"),
+        (railjax.solve.simulate, "_integrate_jit"),
+        (railjax.solve.simulate, "_many_jit"),
+        (railjax.studies.tune, "minimise"),
+        (railjax.studies.paper.study, "reference_sweep"),
     ]:
         monkeypatch.setattr(module, name, boom)
 
@@ -712,7 +714,7 @@ def test_bad_max_memory_gb(tmp_path, capsys, no_work, command, value, reason):
 
 
 def test_the_limit_holds_for_the_command_only(capsys, no_work):
-    from railjax import resources
+    from railjax.common import resources
 
     before = resources.current_limits()
     one_line_error(capsys, [*TINY, "--max-memory-gb", "1e-6"])
@@ -722,30 +724,31 @@ def test_the_limit_holds_for_the_command_only(capsys, no_work):
 # API: the same guard, the project's error class, messages in the API's words.
 
 API_RESOURCE_CASES = [
-    ("sample-1e12-m", lambda p, d: railjax.track.sample_alignment(
+    ("sample-1e12-m", lambda p, d: railjax.model.track.sample_alignment(
         jax.random.key(0), 1e-3, length_m=1e12, dx_m=0.25), ["track synthesis needs", *MEMORY]),
-    ("sample-dx-1e-9", lambda p, d: railjax.track.sample_alignment(
+    ("sample-dx-1e-9", lambda p, d: railjax.model.track.sample_alignment(
         jax.random.key(0), 1e-3, length_m=2000.0, dx_m=1e-9), ["2e+12 nodes", "dx_m"]),
-    ("samples-4e9-m", lambda p, d: railjax.track.track_from_samples(
+    ("samples-4e9-m", lambda p, d: railjax.model.track.track_from_samples(
         SPAN_4E9, [0, 1e-3, 0, -1e-3, 0], dx_m=0.25), ["track resampling", "1.6e+10 nodes"]),
-    ("csv-4e9-m", lambda p, d: railjax.track_io.load_alignment(_csv(d, SPAN_4E9), dx_m=0.25),
+    ("csv-4e9-m", lambda p, d: railjax.io.track_files.load_alignment(_csv(d, SPAN_4E9), dx_m=0.25),
      ["track resampling", *MEMORY]),
-    ("sweep-1e12-m", lambda p, d: railjax.engine.sweep(p, speeds_kmh=[100.0], length_m=1e12),
+    ("sweep-1e12-m", lambda p, d: railjax.solve.sweep.sweep(p, speeds_kmh=[100.0], length_m=1e12),
      ["sweep needs", *MEMORY, "a shorter length_m"]),
-    ("sweep-1e12-seeds", lambda p, d: railjax.engine.sweep(
+    ("sweep-1e12-seeds", lambda p, d: railjax.solve.sweep.sweep(
         p, speeds_kmh=[100.0], n_seeds=10**12), ["kept metrics", "n_seeds"]),
-    ("sweep-series", lambda p, d: railjax.engine.sweep(
+    ("sweep-series", lambda p, d: railjax.solve.sweep.sweep(
         p, speeds_kmh=[100.0], n_seeds=10**6, length_m=1e4, save_rate_hz=100.0),
      ["kept time series", "a lower save_rate_hz"]),
-    ("sweep-step-1e-9", lambda p, d: railjax.engine.sweep(
+    ("sweep-step-1e-9", lambda p, d: railjax.solve.sweep.sweep(
         p, speeds_kmh=[100.0], length_m=50.0, step_m=1e-9),
      ["1.5e+11 integration steps per member", "a step of 1e-09 m", "a larger step_m"]),
-    ("tuning-1e12-m", lambda p, d: railjax.tune.tuning_problem(p, length_m=1e12),
+    ("tuning-1e12-m", lambda p, d: railjax.studies.tune.tuning_problem(p, length_m=1e12),
      ["tuning problem needs", *MEMORY]),
-    ("tuning-step-1e-9", lambda p, d: railjax.tune.tuning_problem(p, length_m=50.0,
+    ("tuning-step-1e-9", lambda p, d: railjax.studies.tune.tuning_problem(p, length_m=50.0,
                                                                   step_m=1e-9),
      ["integration steps per member"]),
-    ("paper-1e12-m", lambda p, d: railjax.paper.run_paper_study(d / "report", length_m=1e12),
+    ("paper-1e12-m",
+     lambda p, d: railjax.studies.paper.study.run_paper_study(d / "report", length_m=1e12),
      ["paper study needs", *MEMORY]),
 ]  # fmt: skip
 
@@ -754,10 +757,10 @@ API_RESOURCE_CASES = [
     "call, reasons", [c[1:] for c in API_RESOURCE_CASES], ids=[c[0] for c in API_RESOURCE_CASES]
 )
 def test_too_large_is_refused_through_the_api(tmp_path, params, no_work, call, reasons):
-    import railjax.engine
-    import railjax.paper
-    import railjax.track_io
-    import railjax.tune
+    import railjax.io.track_files
+    import railjax.solve.sweep
+    import railjax.studies.paper
+    import railjax.studies.tune
 
     with pytest.raises(railjax.ResourceError) as err:
         call(params, tmp_path)
@@ -770,9 +773,9 @@ def test_too_large_is_refused_through_the_api(tmp_path, params, no_work, call, r
 
 
 def test_simulate_and_tune_refuse_too_many_steps(params, no_work):
-    from railjax.engine import simulate
-    from railjax.track import Track
-    from railjax.tune import tune, tuning_problem
+    from railjax.model.track import Track
+    from railjax.solve.simulate import simulate
+    from railjax.studies.tune import tune, tuning_problem
 
     track = Track(np.zeros(801), np.zeros(801), 0.25)
     with pytest.raises(railjax.ResourceError, match=r"simulate needs 1.5e\+11 integration steps"):
@@ -784,19 +787,19 @@ def test_simulate_and_tune_refuse_too_many_steps(params, no_work):
 
 def test_a_large_file_is_refused_before_it_is_read(tmp_path, no_work):
     path = _csv(tmp_path, [0.0, 1.0, 2.0, 3.0, 4.0])
-    with railjax.resources.limits(max_memory_gb=1e-7):
+    with railjax.common.resources.limits(max_memory_gb=1e-7):
         with pytest.raises(railjax.ResourceError, match=f"^reading {re.escape(str(path))} needs"):
-            railjax.track_io.load_alignment(path, dx_m=0.25)
+            railjax.io.track_files.load_alignment(path, dx_m=0.25)
 
 
 def test_cli_and_api_give_the_same_estimate_and_limit(tmp_path, capsys, no_work):
-    import railjax.track_io
+    import railjax.io.track_files
 
     csv = _csv(tmp_path, SPAN_4E9)
     line = one_line_error(capsys, ["track", "--from-csv", csv, MAX, "3"])
-    with railjax.resources.limits(max_memory_gb=3.0):
+    with railjax.common.resources.limits(max_memory_gb=3.0):
         with pytest.raises(railjax.ResourceError) as err:
-            railjax.track_io.load_alignment(csv, dx_m=0.25)
+            railjax.io.track_files.load_alignment(csv, dx_m=0.25)
     # Everything up to where the limit came from; only the words of the remedies differ.
     head = str(err.value).split(" (set by")[0]
     assert head.startswith("track resampling needs about 1.79e+03 GB") and head.endswith("3 GB")
@@ -804,14 +807,14 @@ def test_cli_and_api_give_the_same_estimate_and_limit(tmp_path, capsys, no_work)
 
 
 def test_configure_sets_the_limits_and_refuses_bad_ones(params, no_work):
-    from railjax import resources
+    from railjax.common import resources
 
     before = resources.current_limits()
     try:
         info = railjax.configure(max_memory_gb=2.5, max_steps=1000)
         assert (info.max_memory_gb, info.max_steps) == (2.5, 1000)
         with pytest.raises(railjax.ResourceError, match=r"limit of 1e\+03 \(set in Python by"):
-            railjax.engine.sweep(params, speeds_kmh=[100.0], length_m=100.0)
+            railjax.solve.sweep.sweep(params, speeds_kmh=[100.0], length_m=100.0)
         for bad in [{"max_memory_gb": -1.0}, {"max_steps": 0}, {"max_total_steps": math.nan},
                     {"max_memory_gb": "8"}, {"max_steps": True}]:  # fmt: skip
             with pytest.raises(ConfigError, match="must be a positive number"):
@@ -825,8 +828,8 @@ def test_configure_sets_the_limits_and_refuses_bad_ones(params, no_work):
 
 
 def test_feasible_jobs_pass_the_guard(params):
-    from railjax import resources
-    from railjax.plan import RunConfig, make_plan
+    from railjax.common import resources
+    from railjax.solve.plan import RunConfig, make_plan
 
     # railjax simulate's default and the README's long run without series (4 and 32 chunks).
     for cfg, n in [(RunConfig(length_m=1000.0, save_rate_hz=100.0, assess=True), 32),
@@ -864,7 +867,7 @@ def test_too_short_for_the_statistics(tmp_path, capsys, no_work, argv, reason):
 
 
 def test_too_short_through_the_api(params):
-    from railjax.plan import check_spectrum_length
+    from railjax.solve.plan import check_spectrum_length
 
     with pytest.raises(ConfigError, match=r"^length_m = 0.3 m holds 5 integration step"):
         make_plan(RunConfig(length_m=0.3), params, [100.0])
@@ -911,7 +914,7 @@ def test_output_locations_are_checked_first(tmp_path, capsys, no_work, argv, rea
 
 def test_track_writes_no_file_when_its_figure_fails(tmp_path, capsys, monkeypatch):
     import railjax.cli.track
-    from railjax.cli._common import CliError
+    from railjax.cli.common import CliError
 
     def fail(path, *args):
         raise CliError(f"cannot write {path}: disk full")
@@ -925,12 +928,12 @@ def test_track_writes_no_file_when_its_figure_fails(tmp_path, capsys, monkeypatc
 
 def test_simulate_writes_no_results_file_when_a_figure_fails(tmp_path, capsys, monkeypatch):
     # The one simulation of this part: the program of the sigma-label test above (same plan).
-    import railjax.plotting
+    import railjax.io.plotting
 
     def fail(result, outdir, **kwargs):
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(railjax.plotting, "plot_sweep", fail)
+    monkeypatch.setattr(railjax.io.plotting, "plot_sweep", fail)
     out, figs = tmp_path / "r.nc", tmp_path / "figs"
     rc, stdout, err = run_cli(capsys, [*TINY, "--out", out, "--plot", figs, "--json"])
     # A failure at writing time follows the run's log line: the error is the last line.
@@ -945,9 +948,10 @@ def test_simulate_writes_no_results_file_when_a_figure_fails(tmp_path, capsys, m
 
 
 def test_summary_lists_each_members_status():
-    from railjax.engine import Metrics, SweepResult
-    from railjax.plan import RunPlan
-    from railjax.results import summarise
+    from railjax.io.summary import summarise
+    from railjax.solve.integrate import Metrics
+    from railjax.solve.plan import RunPlan
+    from railjax.solve.sweep import SweepResult
 
     status = np.array([[[0, 1, 2, 0]]])  # (quality, speed, seed)
     shape = status.shape

@@ -7,11 +7,14 @@ import jax
 import numpy as np
 import pytest
 
-from railjax import engine
-from railjax.checkpoint import CheckpointMismatch, SweepCheckpoint
-from railjax.engine import RunConfig, TrackSpec, sweep
-from railjax.options import ModelOptions
-from railjax.params import with_values
+from railjax.common import errors
+from railjax.model.options import ModelOptions
+from railjax.model.params import with_values
+from railjax.model.trackspec import TrackSpec
+from railjax.solve import chunking, simulate
+from railjax.solve.checkpoint import CheckpointMismatch, SweepCheckpoint
+from railjax.solve.plan import RunConfig
+from railjax.solve.sweep import sweep
 
 # The light linear-Kalker model, metrics only: the checkpoint is beside the physics. Six members
 # in chunks of 2 (chunk_size 1 rounded up to the 2 devices of conftest): three chunks.
@@ -47,13 +50,13 @@ def reference(params):
 def count_chunks(monkeypatch):
     """Counts the compiled chunk calls of the sweeps that follow."""
     calls = []
-    original = engine.sweep_chunk
+    original = simulate.sweep_chunk
 
     def counted(*args, **kwargs):
         calls.append(1)
         return original(*args, **kwargs)
 
-    monkeypatch.setattr(engine, "sweep_chunk", counted)
+    monkeypatch.setattr(chunking, "sweep_chunk", counted)
     return calls
 
 
@@ -128,7 +131,7 @@ def test_checkpoint_of_another_sweep_is_refused(params, tmp_path, monkeypatch, c
 
 def test_checkpoint_directory_that_is_no_checkpoint_is_refused(params, tmp_path):
     (tmp_path / "data.txt").write_text("mine")
-    with pytest.raises(engine.ConfigError, match="holds no checkpoint manifest"):
+    with pytest.raises(errors.ConfigError, match="holds no checkpoint manifest"):
         sweep(params, checkpoint=tmp_path, **KW)
     assert (tmp_path / "data.txt").read_text() == "mine"
     np.testing.assert_equal(sorted(p.name for p in tmp_path.iterdir()), ["data.txt"])

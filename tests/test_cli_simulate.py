@@ -79,7 +79,7 @@ def test_json_stdout_is_one_object_subprocess():
 
 
 def test_out_and_plot(tmp_path, capsys):
-    from railjax.results import load_dataset
+    from railjax.io.results import load_dataset
 
     out = tmp_path / "run.nc"
     figs = tmp_path / "figs"
@@ -132,7 +132,7 @@ def test_out_and_plot(tmp_path, capsys):
 
 
 def test_no_series_keeps_the_assessment_and_no_history(tmp_path, capsys):
-    from railjax.results import load_dataset
+    from railjax.io.results import load_dataset
 
     out = tmp_path / "run.nc"
     rc = main([*LONG, "--json", "--no-series", "--out", str(out)])

@@ -8,8 +8,8 @@ import sys
 import numpy as np
 import pytest
 
-from railjax import track_io
 from railjax.cli import main
+from railjax.io import track_files as track_io
 
 KEYS = {"quality", "vmax_kmh", "seed", "length_m", "dx_m", "sigma_d1_mm", "max_abs_d1_mm"}
 SHORT = ["--length-m", "300"]  # small tracks keep the error and I/O tests fast

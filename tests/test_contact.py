@@ -11,15 +11,15 @@ import pytest
 from jax.test_util import check_grads
 
 import railjax
-from railjax.contact import (
+from railjax.model.contact import (
     contact_geometry,
     creepages,
     flange_force,
     in_flange_contact,
     wheelset_forces,
 )
-from railjax.creep import LinearKalker, Polach, creep_coefficients
-from railjax.params import static_wheel_load
+from railjax.model.creep import LinearKalker, Polach, creep_coefficients
+from railjax.model.params import static_wheel_load
 
 SPEED = 40.0
 LAWS = [Polach(), LinearKalker()]

@@ -15,14 +15,16 @@ from scipy.linalg import expm
 from tracing import traces
 
 import railjax
-from railjax.dynamics import prepare
-from railjax.engine import RunConfig, TrackSpec, simulate, sweep
-from railjax.integrate import integrate, rk4_step
-from railjax.options import ModelOptions
-from railjax.plan import make_plan
-from railjax.reference import simulate_adaptive
-from railjax.track import Track, sample_alignment
-from railjax.units import kmh_to_ms
+from railjax.common.units import kmh_to_ms
+from railjax.model.dynamics import prepare
+from railjax.model.options import ModelOptions
+from railjax.model.track import Track, sample_alignment
+from railjax.model.trackspec import TrackSpec
+from railjax.solve.integrate import integrate, rk4_step
+from railjax.solve.plan import RunConfig, make_plan
+from railjax.solve.reference import simulate_adaptive
+from railjax.solve.simulate import simulate
+from railjax.solve.sweep import sweep
 
 
 def _track(seed, length_m, sigma=1.1e-3):
@@ -94,7 +96,7 @@ def test_simulate_adaptive_never_retraces(params):
 
 
 def test_modes_never_retrace_for_new_speed_or_parameters(params):
-    from railjax.modes import modes
+    from railjax.analysis.modes import modes
 
     # Options no other test uses, so that the first call must compile (the probe works).
     options = ModelOptions(creep_law="kalker", normal_load_passes=1)
@@ -230,7 +232,7 @@ def test_sweep_on_one_device_of_several_cores_warns():
     # No configure(host_devices=...): a sweep must say it uses one core, not run silently.
     code = (
         "import os, warnings, railjax; railjax.configure()\n"
-        "from railjax.engine import RunConfig, TrackSpec, sweep\n"
+        "from railjax.solve.sweep import RunConfig, TrackSpec, sweep\n"
         "with warnings.catch_warnings(record=True) as w:\n"
         "    warnings.simplefilter('always')\n"
         "    sweep(railjax.load_preset(), speeds_kmh=[150.0], n_seeds=1,\n"

@@ -7,8 +7,8 @@ import pytest
 from jax.test_util import check_grads
 
 import railjax
-from railjax import creep
-from railjax.creep import (
+from railjax.model import creep
+from railjax.model.creep import (
     LinearKalker,
     Polach,
     contact_patch,

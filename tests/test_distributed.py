@@ -11,8 +11,8 @@ import pytest
 
 import railjax
 from railjax.cli import main
-from railjax.distributed import ClusterSpec, chunk_owners
-from railjax.results import load_dataset
+from railjax.io.results import load_dataset
+from railjax.solve.distributed import ClusterSpec, chunk_owners
 
 CLI = "import sys; from railjax.cli import main; sys.exit(main())"
 # 64 members in chunks of 32 on 2 host devices: one chunk per process. No series: no spectra,
@@ -109,7 +109,7 @@ def test_configure_refuses_other_values():
 
 def test_sweep_refuses_a_checkpoint_when_split(params, tmp_path):
     # Every process would write the same checkpoint directory: refused before any work.
-    from railjax.engine import sweep
+    from railjax.solve.sweep import sweep
 
     with pytest.raises(railjax.ConfigError, match="checkpoint does not combine"):
         sweep(params, speeds_kmh=[200.0], n_seeds=2, distribute=True, checkpoint=tmp_path / "c")

@@ -7,21 +7,21 @@ import pytest
 from jax.test_util import check_grads
 
 import railjax
-from railjax import conventions as cv
-from railjax.contact import flange_force
-from railjax.dynamics import (
+from railjax.common.units import kmh_to_ms
+from railjax.model import conventions as cv
+from railjax.model.contact import flange_force
+from railjax.model.dynamics import (
     evaluate_model,
     floor_acceleration,
     make_vector_field,
     prepare,
     state_derivative,
 )
-from railjax.engine import simulate
-from railjax.options import ModelOptions
-from railjax.params import GRAVITY
-from railjax.suspension import gravity_stiffness, mass_diagonal, suspension_elements
-from railjax.track import Track, sample_alignment
-from railjax.units import kmh_to_ms
+from railjax.model.options import ModelOptions
+from railjax.model.params import GRAVITY
+from railjax.model.suspension import gravity_stiffness, mass_diagonal, suspension_elements
+from railjax.model.track import Track, sample_alignment
+from railjax.solve.simulate import simulate
 
 SPEED = jnp.asarray(kmh_to_ms(160.0))
 

@@ -7,27 +7,19 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import railjax
-from railjax import conventions as cv
-from railjax.dynamics import make_vector_field, prepare
-from railjax.engine import (
-    CHUNK_MEMORY_BYTES,
-    DEFAULT_CHUNK_SIZE,
-    DEFAULT_STEP_M,
-    STATUS_DIVERGED,
-    ConfigError,
-    RunConfig,
-    TrackSpec,
-    default_chunk_size,
-    make_plan,
-    simulate,
-    simulate_adaptive,
-    simulate_many,
-    speed_groups,
-    sweep,
-)
-from railjax.plan import stable_step_m
-from railjax.track import Track, sample_alignment
-from railjax.units import kmh_to_ms
+from railjax.common.errors import ConfigError
+from railjax.common.units import kmh_to_ms
+from railjax.model import conventions as cv
+from railjax.model.dynamics import make_vector_field, prepare
+from railjax.model.track import Track, sample_alignment
+from railjax.model.trackspec import TrackSpec
+from railjax.solve.chunking import CHUNK_MEMORY_BYTES, DEFAULT_CHUNK_SIZE, default_chunk_size
+from railjax.solve.integrate import STATUS_DIVERGED
+from railjax.solve.plan import RunConfig, make_plan
+from railjax.solve.reference import simulate_adaptive
+from railjax.solve.simulate import simulate, simulate_many
+from railjax.solve.step import DEFAULT_STEP_M, stable_step_m
+from railjax.solve.sweep import speed_groups, sweep
 
 # A small sweep shared by several tests (one compilation).
 SMALL_RUN = RunConfig(length_m=40.0, lead_in_m=30.0)
@@ -175,7 +167,7 @@ def test_same_seeds_bitwise_identical(params, small_sweep):
 
 
 def test_default_chunk_size_fills_even_chunks_within_memory(params):
-    from railjax import resources
+    from railjax.common import resources
 
     bare = make_plan(RunConfig(length_m=300.0), params, [200.0])
     dx = TrackSpec().dx_m

@@ -11,16 +11,18 @@ import pytest
 from scipy.linalg import expm
 
 import railjax
-from railjax.dynamics import prepare
-from railjax.engine import RunConfig, simulate
-from railjax.errors import ConfigError
-from railjax.integrate import exponential_operators, integrate
-from railjax.modes import _jacobian_si
-from railjax.options import ModelOptions
-from railjax.plan import default_step_m, make_plan, stable_step_m
-from railjax.reference import simulate_adaptive
-from railjax.track import quality_sigma, sample_alignment
-from railjax.units import kmh_to_ms
+from railjax.common.errors import ConfigError
+from railjax.common.units import kmh_to_ms
+from railjax.model.dynamics import prepare
+from railjax.model.linearise import jacobian_si
+from railjax.model.options import ModelOptions
+from railjax.model.spectrum import quality_sigma
+from railjax.model.track import sample_alignment
+from railjax.solve.integrate import exponential_operators, integrate
+from railjax.solve.plan import RunConfig, make_plan
+from railjax.solve.reference import simulate_adaptive
+from railjax.solve.simulate import simulate
+from railjax.solve.step import default_step_m, stable_step_m
 
 
 def _track(seed, length_m, sigma=1.1e-3):
@@ -31,7 +33,7 @@ def _track(seed, length_m, sigma=1.1e-3):
 def test_operators_match_scipy_expm_of_the_augmented_matrix(params, speed_kmh):
     # phi_k(hL) from the exponential of [[hL, I, 0, 0], [0, 0, I, 0], ...] (Al-Mohy & Higham).
     speed = kmh_to_ms(speed_kmh)
-    lin = np.asarray(_jacobian_si(prepare(params), speed, ModelOptions()))
+    lin = np.asarray(jacobian_si(prepare(params), speed, ModelOptions()))
     h, n = 0.25 / speed, lin.shape[0]
     big = np.zeros((4 * n, 4 * n))
     big[:n, :n] = h * lin

@@ -1,4 +1,5 @@
-"""Identification of unstated parameters (railjax.identify): gradients, recovery, information, CLI.
+"""Identification of unstated parameters (railjax.studies.identify): gradients, recovery,
+information, CLI.
 
 Tiny runs (3 seeds x 60 m at 100 and 200 km/h): every test shares the module's compiled programs
 (one static key), so the module compiles one forward and one Jacobian program.
@@ -14,9 +15,16 @@ import numpy as np
 import pytest
 
 import railjax
-from railjax import identify as I
 from railjax.cli import main
-from railjax.errors import ConfigError
+from railjax.common.errors import ConfigError
+from railjax.studies.identification import (
+    HUNTING_LOG_SD,
+    N_TABLE,
+    OBSERVABLES,
+    identification_problem,
+    paper_cells,
+)
+from railjax.studies.identify import IdentifyResult, _lm, identifiability, identified_source
 
 TINY = dict(n_seeds=3, length_m=60.0, lead_in_m=40.0)
 UNKNOWNS = ("conicity", "h_floor", "alignment_scale")
@@ -24,7 +32,7 @@ UNKNOWNS = ("conicity", "h_floor", "alignment_scale")
 
 @pytest.fixture(scope="module")
 def problem(params):
-    return I.identification_problem(params, UNKNOWNS, **TINY)
+    return identification_problem(params, UNKNOWNS, **TINY)
 
 
 @pytest.fixture(scope="module")
@@ -34,21 +42,27 @@ def at_start(problem):
 
 def test_residual_vector_and_weights(problem, at_start):
     r, aux, jac = at_start
-    assert r.shape == (len(I.OBSERVABLES),) and jac.shape == (len(I.OBSERVABLES), 3)
+    assert r.shape == (len(OBSERVABLES),) and jac.shape == (
+        len(OBSERVABLES),
+        3,
+    )
     assert np.all(np.isfinite(r)) and np.all(np.isfinite(jac))
     # The Table 2 residuals are log(median / paper) in units of the seeds' log spread.
-    expect = np.log(aux["median"] / I.paper_cells()) / np.asarray(problem.log_sd)
-    np.testing.assert_allclose(r[: I.N_TABLE], expect, rtol=1e-12)
+    expect = np.log(aux["median"] / paper_cells()) / np.asarray(problem.log_sd)
+    np.testing.assert_allclose(r[:N_TABLE], expect, rtol=1e-12)
     np.testing.assert_allclose(problem.log_sd, aux["log_spread"], rtol=1e-12)
-    # The hunting residual is the frequency of railjax.modes' least-damped bogie/wheelset mode.
-    ms = railjax.modes.modes(problem.car(problem.tunable.z0()), 200.0, problem.modes_options)
-    f = railjax.assess._hunting_mode_frequency(ms)
+    # The hunting residual is the frequency of railjax.analysis.modes' least-damped bogie/wheelset
+    # mode.
+    ms = railjax.analysis.modes.modes(
+        problem.car(problem.tunable.z0()), 200.0, problem.modes_options
+    )
+    f = railjax.analysis.modes.hunting_mode_frequency(ms)
     assert aux["hunting_hz"] == pytest.approx(f, rel=1e-9)
-    assert r[I.OBSERVABLES.index("hunting_hz")] == pytest.approx(
-        math.log(f / 3.6) / I.HUNTING_LOG_SD, rel=1e-9
+    assert r[OBSERVABLES.index("hunting_hz")] == pytest.approx(
+        math.log(f / 3.6) / HUNTING_LOG_SD, rel=1e-9
     )
     # The floor depth enters the accelerations only; it cannot move the eigenvalues or |u|.
-    j = I.OBSERVABLES.index
+    j = OBSERVABLES.index
     col = list(problem.names).index("h_floor")
     assert jac[j("hunting_hz"), col] == 0.0 and jac[j("u_below_6mm"), col] == pytest.approx(0.0)
 
@@ -73,8 +87,8 @@ def test_recovers_known_parameters_from_its_own_observables(problem):
     synthetic = dataclasses.replace(problem, table2_target=tuple(aux["median"].tolist()),
                                     hunting_target_hz=float(aux["hunting_hz"]))  # fmt: skip
     r, _ = synthetic.evaluate(zt)
-    assert np.max(np.abs(r[: I.N_TABLE + 1])) < 1e-9  # zero residual at the truth
-    z, r, _, jac, history = I._lm(synthetic, problem.tunable.z0(), iterations=12, progress=False)
+    assert np.max(np.abs(r[: N_TABLE + 1])) < 1e-9  # zero residual at the truth
+    z, r, _, jac, history = _lm(synthetic, problem.tunable.z0(), iterations=12, progress=False)
     found = synthetic.values(z)
     for n, v in truth.items():
         assert found[n] == pytest.approx(v, rel=2e-3), (n, found, history[-1])
@@ -86,13 +100,13 @@ def test_identifiability_names_what_the_data_cannot_separate():
     rng = np.random.default_rng(0)
     a = rng.normal(size=20)
     jac = np.stack([a, 2.0 * a, rng.normal(size=20)], axis=1)  # p1, p2 act only as p1 + 2 p2
-    info = I.identifiability(jac, ("p1", "p2", "p3"))
+    info = identifiability(jac, ("p1", "p2", "p3"))
     corr = np.asarray(info["correlation"])
     np.testing.assert_allclose(corr, corr.T, atol=1e-12)
     assert info["eigenvalues"][0] < 1e-10 * info["eigenvalues"][-1]
     v = np.asarray(info["eigenvectors"][0])  # the flat direction: p1 - p2 / 2 (normalised)
     assert abs(abs(v @ np.array([2.0, -1.0, 0.0]) / math.sqrt(5))) == pytest.approx(1.0)
-    info = I.identifiability(np.eye(3) * np.array([1.0, 10.0, 100.0]), ("a", "b", "c"))
+    info = identifiability(np.eye(3) * np.array([1.0, 10.0, 100.0]), ("a", "b", "c"))
     np.testing.assert_allclose(info["log_sd"], [1.0, 0.1, 0.01])
     np.testing.assert_allclose(info["correlation"], np.eye(3), atol=1e-12)
 
@@ -122,7 +136,7 @@ def test_cli_identifies_writes_a_loadable_preset_and_reports_bounds(tmp_path, ca
 
 def test_at_bound_is_reported(problem):
     z = problem.tunable.coordinates([0.0505, 1.0, 1.0])  # conicity 1 % above its lower bound
-    res = I.IdentifyResult(
+    res = IdentifyResult(
         problem=problem, z=z, values=problem.values(z), start=problem.values(z), band=(1.0, 120.0),
         band_scores=[], residuals_start=np.zeros(3), residuals=np.zeros(3),
         median_start=np.zeros(12), median=np.zeros(12), hunting_hz_start=0.0, hunting_hz=0.0,
@@ -132,7 +146,7 @@ def test_at_bound_is_reported(problem):
     info = res.information()  # the Fisher information over the two free unknowns only
     assert info["names"] == ["h_floor", "alignment_scale"]
     assert info["at_bound"]["conicity"]["bound"] == "lower"
-    assert "AT THE LOWER BOUND" in I.identified_source(res, "conicity")
+    assert "AT THE LOWER BOUND" in identified_source(res, "conicity")
 
 
 @pytest.mark.parametrize(
@@ -148,7 +162,7 @@ def test_at_bound_is_reported(problem):
 )
 def test_bad_problems_are_refused(params, kwargs, message):
     with pytest.raises(ConfigError, match=message):
-        I.identification_problem(params, **{"unknowns": None, **TINY, **kwargs})
+        identification_problem(params, **{"unknowns": None, **TINY, **kwargs})
 
 
 @pytest.mark.parametrize(

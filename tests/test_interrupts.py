@@ -27,8 +27,8 @@ import numpy as np
 import pytest
 
 import railjax
-from railjax.results import load_dataset
-from railjax.safeio import temporary_name
+from railjax.common.safeio import temporary_name
+from railjax.io.results import load_dataset
 
 pytestmark = pytest.mark.skipif(
     not sys.platform.startswith("linux"), reason="reads signal masks from /proc"
@@ -143,8 +143,8 @@ def reference(env, tmp_path_factory):
 
 WRITER = """
 import os, signal, sys, time
-from railjax.cli._signals import handle_signals
-from railjax.safeio import atomic_path
+from railjax.cli.signals import handle_signals
+from railjax.common.safeio import atomic_path
 n = int(sys.argv[1])
 with handle_signals(restore=False):
     with atomic_path("out.txt") as tmp:
@@ -188,7 +188,7 @@ def test_in_process_main_restores_the_callers_handlers(capsys):
 
 
 def test_an_ignored_signal_stays_ignored():
-    from railjax.cli._signals import handle_signals
+    from railjax.cli.signals import handle_signals
 
     previous = signal.signal(signal.SIGTERM, signal.SIG_IGN)
     try:

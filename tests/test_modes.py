@@ -11,12 +11,16 @@ import numpy as np
 import pytest
 
 import railjax
-from railjax import conventions as cv
-from railjax import modes as M
+from railjax.analysis import critical_speed
+from railjax.analysis import modes as modes_mod
+from railjax.analysis.modes import modes_vs_speed
 from railjax.cli import main
-from railjax.creep import contact_patch
-from railjax.suspension import suspension_matrices
-from railjax.units import kmh_to_ms, ms_to_kmh
+from railjax.common.units import kmh_to_ms, ms_to_kmh
+from railjax.model import conventions as cv
+from railjax.model import linearise as linearise_mod
+from railjax.model.creep import contact_patch
+from railjax.model.linearise import KALKER, _jacobian_si, jacobian
+from railjax.model.suspension import suspension_matrices
 
 
 @pytest.fixture(scope="module")
@@ -25,7 +29,7 @@ def ref():
 
 
 def test_suspension_rows_of_jacobian_equal_assembled_matrices(ref):
-    a = np.asarray(jax.jit(M.linearise)(ref, 100.0))
+    a = np.asarray(jax.jit(linearise_mod.linearise)(ref, 100.0))
     m = suspension_matrices(ref)
     inv_m = 1 / np.asarray(m.mass)
     k_tot = np.asarray(m.stiffness + m.gravity)
@@ -46,7 +50,7 @@ def test_suspension_rows_of_jacobian_equal_assembled_matrices(ref):
 
 
 def test_reference_car_modes(ref):
-    res = M.modes_vs_speed(ref, np.array([30.0, 100.0, 200.0]))
+    res = modes_vs_speed(ref, np.array([30.0, 100.0, 200.0]))
     for ms in res.mode_sets:
         # With primary suspension and creep, no eigenvalue is neutral.
         assert ms.n_neutral == 0
@@ -88,7 +92,7 @@ def test_klingel_wavelength_of_free_wheelset(ref, roll_coeff):
     l_w = 2 * math.pi * math.sqrt(r0 * e0 / lam)
     want = l_w * math.sqrt(1 + r0 * roll_coeff / e0)
     speed_kmh = 18.0  # low speed: inertia and gyroscopic terms small against the creep forces
-    ms = M.modes(p, speed_kmh)
+    ms = modes_mod.modes(p, speed_kmh)
     wavelength = kmh_to_ms(speed_kmh) / _kinematic_frequency(ms)
     # Spec contact.md §1: 1 %; the finite creep coefficients leave about 0.01 % here.
     assert wavelength == pytest.approx(want, rel=1e-2)
@@ -117,16 +121,16 @@ def test_kinematic_wavelength_of_rigid_bogie(ref):
     # L_w sqrt(1 + (a_b/e0)^2) is the f11 = f22 case.
     want = l_w * math.sqrt(1 + f22_over_f11 * (a_b / e0) ** 2)
     speed_kmh = 18.0
-    wavelength = kmh_to_ms(speed_kmh) / _kinematic_frequency(M.modes(p, speed_kmh))
+    wavelength = kmh_to_ms(speed_kmh) / _kinematic_frequency(modes_mod.modes(p, speed_kmh))
     # 1 % as for the free wheelset; finite creep coefficients and the spin term leave ~0.01 %.
     assert wavelength == pytest.approx(want, rel=1e-2)
 
 
 def test_critical_speed_is_a_zero_crossing(ref):
     # The reference car has a linear critical speed below 600 km/h (bogie hunting, ~233 km/h).
-    crit = M.find_critical_speed(ref)
+    crit = critical_speed.find_critical_speed(ref)
     assert crit.found and not crit.unstable_at_v_min
-    below, above = M.spectra(ref, [crit.speed_kmh - 1.0, crit.speed_kmh + 1.0]).eigenvalues
+    below, above = modes_mod.spectra(ref, [crit.speed_kmh - 1.0, crit.speed_kmh + 1.0]).eigenvalues
     # Bisection to 0.1 km/h: 1 km/h either side lies on each side of the crossing.
     assert np.max(below.real) < 0 < np.max(above.real)
     # The crossing mode oscillates (hunting), it is not a real divergence.
@@ -136,7 +140,7 @@ def test_critical_speed_is_a_zero_crossing(ref):
 def test_critical_speed_not_found_flags():
     # Search below any plausible critical speed: flagged as stable, speed inf.
     p = railjax.load_preset()
-    crit = M.find_critical_speed(p, 10.0, 40.0, n_grid=2)
+    crit = critical_speed.find_critical_speed(p, 10.0, 40.0, n_grid=2)
     assert not crit.found and crit.speed_kmh == math.inf and crit.margin < 0
     assert (crit.v_min_kmh, crit.v_max_kmh) == (10.0, 40.0)
 
@@ -144,25 +148,25 @@ def test_critical_speed_not_found_flags():
 @pytest.mark.parametrize("speeds_kmh", [[1.0], [100.0, 700.0], [float("nan")], []])
 def test_speeds_outside_the_accepted_range_raise(ref, speeds_kmh):
     with pytest.raises(railjax.ConfigError, match="speed"):
-        M.modes_vs_speed(ref, speeds_kmh)
+        modes_vs_speed(ref, speeds_kmh)
 
 
 def test_bad_critical_speed_search_range_raises(ref):
     with pytest.raises(railjax.ConfigError, match="v_min_kmh < v_max_kmh"):
-        M.find_critical_speed(ref, 300.0, 100.0)
+        critical_speed.find_critical_speed(ref, 300.0, 100.0)
     with pytest.raises(railjax.ConfigError, match="outside"):
-        M.find_critical_speed(ref, 1.0, 100.0)
+        critical_speed.find_critical_speed(ref, 1.0, 100.0)
 
 
 def test_speeds_in_kmh_match_the_si_core(ref):
     # The public km/h functions and the SI vector field agree: the Jacobian at 100 km/h is the one
     # at the same speed in m/s, and the mode sets report the speed they were asked for.
-    model = railjax.dynamics.prepare(ref)
-    a_kmh = np.asarray(jax.jit(M.jacobian)(model, 100.0))
-    a_si = np.asarray(jax.jit(M._jacobian_si, static_argnums=2)(model, kmh_to_ms(100.0), M.KALKER))
+    model = railjax.model.dynamics.prepare(ref)
+    a_kmh = np.asarray(jax.jit(jacobian)(model, 100.0))
+    a_si = np.asarray(jax.jit(_jacobian_si, static_argnums=2)(model, kmh_to_ms(100.0), KALKER))
     # Same matrix up to the one rounding of the speed conversion (inside or outside jit).
     np.testing.assert_allclose(a_kmh, a_si, rtol=1e-13, atol=1e-13 * np.abs(a_si).max())
-    res = M.modes_vs_speed(ref, [50.0, 150.0])
+    res = modes_vs_speed(ref, [50.0, 150.0])
     assert [ms.speed_kmh for ms in res.mode_sets] == [50.0, 150.0]
     assert res.speeds_kmh.tolist() == [50.0, 150.0]
     assert ms_to_kmh(kmh_to_ms(150.0)) == pytest.approx(150.0, rel=1e-15)
@@ -170,10 +174,10 @@ def test_speeds_in_kmh_match_the_si_core(ref):
 
 def test_vmap_over_speeds_equals_loop(ref):
     speeds = np.array([40.0, 120.0, 250.0])
-    batched = M.spectra(ref, speeds)
-    model = railjax.dynamics.prepare(ref)
+    batched = modes_mod.spectra(ref, speeds)
+    model = railjax.model.dynamics.prepare(ref)
     for i, v in enumerate(speeds):
-        a = jax.jit(M.jacobian)(model, jnp.asarray(v))
+        a = jax.jit(jacobian)(model, jnp.asarray(v))
         lam_loop = np.linalg.eigvals(np.asarray(a))
         lam_vmap = batched.eigenvalues[i]
         # Same matrix through two eig implementations: sorted spectra agree to rounding.
@@ -224,8 +228,9 @@ def _exit_status(argv):
 def test_sway_labels_follow_the_roll_centre():
     # Lower sway rolls about a centre below the carbody's centre of mass (lower-centre roll),
     # upper sway about one above it. Check the labels against the eigenvectors themselves.
-    from railjax import conventions as cv
-    from railjax.modes import linearise, modes
+    from railjax.analysis.modes import modes
+    from railjax.model import conventions as cv
+    from railjax.model.linearise import linearise
 
     params = railjax.load_preset()
     a = np.asarray(linearise(params, 100.0))
@@ -245,9 +250,9 @@ def test_sway_labels_follow_the_roll_centre():
 def test_campbell_diagram(ref):
     from matplotlib.figure import Figure
 
-    from railjax.plotting import plot_campbell
+    from railjax.io.study_plots import plot_campbell
 
-    res = M.modes_vs_speed(ref, [60.0, 120.0, 180.0])
+    res = modes_vs_speed(ref, [60.0, 120.0, 180.0])
     axes = Figure().subplots(2, 1)
     ax_f, ax_z = plot_campbell(res, axes=axes, max_frequency_hz=None)
     assert (ax_f, ax_z) == tuple(axes)

@@ -10,9 +10,11 @@ import pytest
 from tracing import traces
 
 import railjax
-from railjax import modes as M
+from railjax.analysis import critical_speed as critical_speed_mod
+from railjax.analysis import modes as modes_mod
+from railjax.analysis.critical_speed import critical_speed_map, modes_map
 from railjax.cli import main
-from railjax.options import ModelOptions
+from railjax.model.options import ModelOptions
 
 # Four sets in every map below (2 x 2 grid or a list of 4): one compiled program for the module.
 GRID = {"conicity": [0.1, 0.3], "c_xc": [10e3, 40e3]}
@@ -21,7 +23,7 @@ TOL_KMH = 0.1  # the bisection's final bracket, as in find_critical_speed
 
 @pytest.fixture(scope="module")
 def grid_map(params):
-    return M.critical_speed_map(params, GRID)
+    return critical_speed_map(params, GRID)
 
 
 def test_grid_map_equals_single_critical_speed_calls(params, grid_map):
@@ -31,8 +33,8 @@ def test_grid_map_equals_single_critical_speed_calls(params, grid_map):
     for i, conicity in enumerate(GRID["conicity"]):
         for j, c_xc in enumerate(GRID["c_xc"]):
             p = railjax.with_values(params, conicity=conicity, c_xc=c_xc)
-            single = M.find_critical_speed(p)
-            assert M.critical_speed(p) == single.speed_kmh
+            single = critical_speed_mod.find_critical_speed(p)
+            assert critical_speed_mod.critical_speed(p) == single.speed_kmh
             # Same grid, brackets and midpoints: equal to within the bisection tolerance (in
             # practice to rounding; only the batched eigenvalue routine differs).
             assert abs(cm.speed_kmh[i, j] - single.speed_kmh) <= TOL_KMH
@@ -51,11 +53,11 @@ def test_list_design_equals_single_calls(params):
         {"conicity": 0.4, "c_xc": 60e3},
     ]
     with traces() as seen:
-        cm = M.critical_speed_map(params, sets)
+        cm = critical_speed_map(params, sets)
     # Four sets of any form are the grid's shapes: the program compiled for the grid runs.
     assert "_critical_speed_map_jit" not in seen
     assert cm.design.shape == (4,) and cm.design.dims == ("set",)
-    want = [M.critical_speed(railjax.with_values(params, **s)) for s in sets]
+    want = [critical_speed_mod.critical_speed(railjax.with_values(params, **s)) for s in sets]
     np.testing.assert_allclose(cm.speed_kmh, want, rtol=0, atol=TOL_KMH)  # bisection tolerance
     doc = cm.to_dict()
     assert doc["vary"]["kind"] == "list" and len(doc["sets"]) == 4
@@ -67,14 +69,16 @@ def test_sets_without_a_crossing_are_flagged(params):
     # Search 200-400 km/h: conicity 0.01 is stable to 400, 0.15 crosses at ~233, 0.3 (~159) and
     # 0.5 are unstable from the start of the range.
     vary = {"conicity": [0.01, 0.15, 0.3, 0.5]}
-    cm = M.critical_speed_map(params, vary, v_min_kmh=200.0, v_max_kmh=400.0)
+    cm = critical_speed_map(params, vary, v_min_kmh=200.0, v_max_kmh=400.0)
     assert cm.found.tolist() == [False, True, False, False]
     assert cm.unstable_at_v_min.tolist() == [False, False, True, True]
     assert np.isnan(cm.speed_kmh[[0, 2, 3]]).all() and 200 < cm.speed_kmh[1] < 400
     assert cm.margin[0] < 0 < cm.margin[2] and cm.margin[1] == 0.0  # max Re lam at the ends
     assert cm.mode[0] == "" and math.isnan(cm.frequency_hz[0])
     for k, c in enumerate(vary["conicity"]):
-        single = M.find_critical_speed(railjax.with_values(params, conicity=c), 200.0, 400.0)
+        single = critical_speed_mod.find_critical_speed(
+            railjax.with_values(params, conicity=c), 200.0, 400.0
+        )
         assert (single.found, single.unstable_at_v_min) == (cm.found[k], cm.unstable_at_v_min[k])
         assert single.margin == pytest.approx(cm.margin[k], rel=1e-9, abs=1e-12)
         assert single.mode == cm.mode[k]
@@ -94,11 +98,11 @@ def test_grid_to_dict_nests_one_level_per_parameter(grid_map):
 
 
 def test_modes_map_equals_single_mode_sets(params):
-    mm = M.modes_map(params, GRID, 200.0)
+    mm = modes_map(params, GRID, 200.0)
     assert mm.damping_ratio.shape == (2, 2) and len(mm.mode_sets) == 4
     for k in range(4):
         values = mm.design.set_values(k)
-        ms = M.modes(railjax.with_values(params, **values), 200.0)
+        ms = modes_mod.modes(railjax.with_values(params, **values), 200.0)
         i, j = np.unravel_index(k, (2, 2))
         # Same Jacobian, batched vs single eigenvalue calls: rounding only.
         assert mm.damping_ratio[i, j] == pytest.approx(ms.damping_ratio.min(), abs=1e-9)
@@ -113,14 +117,14 @@ def test_maps_never_retrace_for_new_values(params):
     options = ModelOptions(creep_law="kalker", normal_load_passes=3)
     kw = dict(v_min_kmh=100.0, v_max_kmh=300.0, n_grid=6, options=options)
     with traces() as first:
-        M.critical_speed_map(params, {"conicity": [0.1, 0.2]}, **kw)
+        critical_speed_map(params, {"conicity": [0.1, 0.2]}, **kw)
     assert first.count("_critical_speed_map_jit") == 1
     with traces() as later:
-        M.critical_speed_map(params, {"conicity": [0.15, 0.3]}, **kw)
-        M.critical_speed_map(params, {"c_xc": [5e3, 80e3]}, **{**kw, "v_max_kmh": 500.0})
-        M.critical_speed_map(params, [{"k_xb": 5e6}, {"k_xb": 2e7}], **{**kw, "tol_kmh": 0.5})
-        M.modes_map(params, {"conicity": [0.1, 0.2]}, 150.0, options)
-        M.modes_map(params, {"c_yc": [5e3, 30e3]}, 250.0, options)
+        critical_speed_map(params, {"conicity": [0.15, 0.3]}, **kw)
+        critical_speed_map(params, {"c_xc": [5e3, 80e3]}, **{**kw, "v_max_kmh": 500.0})
+        critical_speed_map(params, [{"k_xb": 5e6}, {"k_xb": 2e7}], **{**kw, "tol_kmh": 0.5})
+        modes_map(params, {"conicity": [0.1, 0.2]}, 150.0, options)
+        modes_map(params, {"c_yc": [5e3, 30e3]}, 250.0, options)
     assert "_critical_speed_map_jit" not in later and "_spectra_over_sets_jit" not in later
 
 
@@ -138,18 +142,18 @@ def test_maps_never_retrace_for_new_values(params):
 )
 def test_bad_designs_raise(params, vary, error, match):
     with pytest.raises(error, match=match):
-        M.critical_speed_map(params, vary)
+        critical_speed_map(params, vary)
     with pytest.raises(error, match=match):
-        M.modes_map(params, vary, 100.0)
+        modes_map(params, vary, 100.0)
 
 
 def test_bad_search_raises(params):
     with pytest.raises(railjax.ConfigError, match="v_min_kmh < v_max_kmh"):
-        M.critical_speed_map(params, GRID, v_min_kmh=300.0, v_max_kmh=100.0)
+        critical_speed_map(params, GRID, v_min_kmh=300.0, v_max_kmh=100.0)
     with pytest.raises(railjax.ConfigError, match="n_grid"):
-        M.critical_speed_map(params, GRID, n_grid=1)
+        critical_speed_map(params, GRID, n_grid=1)
     with pytest.raises(railjax.ConfigError, match="outside"):
-        M.modes_map(params, GRID, 700.0)
+        modes_map(params, GRID, 700.0)
 
 
 # --- plots and the command line -------------------------------------------------------------------
@@ -159,14 +163,14 @@ def test_plot_map_and_curve(params, grid_map):
     from matplotlib.collections import QuadMesh
     from matplotlib.figure import Figure
 
-    from railjax.plotting import plot_critical_speed_map
+    from railjax.io.study_plots import plot_critical_speed_map
 
     ax = Figure().add_subplot()
     assert plot_critical_speed_map(grid_map, speed_kmh=200.0, ax=ax) is ax
     assert any(isinstance(c, QuadMesh) for c in ax.collections)
     assert ax.get_xlabel() == "conicity [1]" and ax.get_ylabel() == "c_xc [N s/m]"
     assert "red: 200 km/h" in ax.get_title()  # the operating speed's contour is drawn
-    cm1 = M.critical_speed_map(params, {"conicity": [0.01, 0.15, 0.3, 0.5]}, v_min_kmh=200.0,
+    cm1 = critical_speed_map(params, {"conicity": [0.01, 0.15, 0.3, 0.5]}, v_min_kmh=200.0,
                                v_max_kmh=400.0)  # fmt: skip
     ax = plot_critical_speed_map(cm1, speed_kmh=[180.0], ax=Figure().add_subplot())
     assert ax.get_ylabel() == "linear critical speed [km/h]"

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from railjax import paper
 from railjax.cli import main
+from railjax.studies import paper
 
 NOTEBOOK = Path(__file__).resolve().parents[1] / "notebooks" / "01_paper_study.ipynb"
 POINTS = ("centre", "front", "rear")
@@ -55,7 +55,7 @@ def test_files_written(study):
 
 
 def test_results_file_is_the_sweep(study):
-    from railjax.results import load_dataset
+    from railjax.io.results import load_dataset
 
     out, report = study
     ds = load_dataset(out / "results.nc")
@@ -156,10 +156,10 @@ def test_report_md_table_and_discussion(study):
 
 
 def test_validation_section_runs_both_presets_side_by_side(study):
-    from railjax.assess import hunting_frequency
-    from railjax.params import load_preset, preset_scenario
-    from railjax.results import load_dataset
-    from railjax.track import quality_sigma
+    from railjax.analysis.modes import hunting_frequency
+    from railjax.io.results import load_dataset
+    from railjax.model.presets import load_preset, preset_scenario
+    from railjax.model.spectrum import quality_sigma
 
     out, report = study
     val = report["validation"]
@@ -251,8 +251,8 @@ def test_validation_section_renders_failed_members(study):
 
 
 def test_study_config_chooses_the_second_preset(tmp_path):
-    from railjax.errors import PresetError
-    from railjax.params import load_preset
+    from railjax.common.errors import PresetError
+    from railjax.model.presets import load_preset
 
     assert paper.StudyConfig.make(small=True).identified == paper.IDENTIFIED_PRESET
     # A car given by the caller is studied alone unless a second preset is named.
@@ -368,9 +368,9 @@ def test_cli_out_is_a_file(tmp_path, capsys):
 
 
 def test_interrupted_study_resumes_bitwise(tmp_path, study, monkeypatch):
-    from railjax import engine
-    from railjax.checkpoint import SweepCheckpoint
-    from railjax.results import load_dataset
+    from railjax.io.results import load_dataset
+    from railjax.solve import chunking as engine
+    from railjax.solve.checkpoint import SweepCheckpoint
 
     out = tmp_path / "rep"
     ckpt = out / "checkpoint"
@@ -417,7 +417,7 @@ def test_cli_keeps_an_existing_checkpoint_without_resume(tmp_path, capsys):
 
 def test_importing_the_study_leaves_matplotlib_unloaded():
     # Figures are drawn by functions that import matplotlib when called.
-    code = "import sys, railjax.paper; print('matplotlib' in sys.modules)"
+    code = "import sys, railjax.studies.paper; print('matplotlib' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
 

@@ -8,22 +8,23 @@ import numpy as np
 import pytest
 
 import railjax
-from railjax.params import (
+from railjax.common.errors import ParameterError, PresetError
+from railjax.model.params import (
     GRAVITY,
-    SCENARIO_UNITS,
-    ParameterError,
-    PresetError,
     from_dict,
-    load_preset,
     parameter_names,
     parse_assignments,
+    static_wheel_load,
+    to_dict,
+    with_values,
+)
+from railjax.model.presets import (
+    SCENARIO_UNITS,
+    load_preset,
     preset_metadata,
     preset_names,
     preset_scenario,
     save_preset,
-    static_wheel_load,
-    to_dict,
-    with_values,
 )
 
 

@@ -17,10 +17,12 @@ import numpy as np
 import pytest
 
 import railjax
-from railjax import modes as M
-from railjax.creep import Polach, creep_coefficients
-from railjax.dynamics import initial_state, make_vector_field, prepare
-from railjax.units import kmh_to_ms
+from railjax.analysis import critical_speed as critical_speed_mod
+from railjax.analysis import modes as modes_mod
+from railjax.common.units import kmh_to_ms
+from railjax.model import linearise
+from railjax.model.creep import Polach, creep_coefficients
+from railjax.model.dynamics import initial_state, make_vector_field, prepare
 
 POLACH = railjax.ModelOptions(creep_law="polach")
 KALKER = railjax.ModelOptions(creep_law="kalker")
@@ -127,9 +129,9 @@ def test_values_are_unchanged_by_the_tangent_rule(params, patch):
 def _vector_field_jacobians(params, options, speed_kmh):
     """(``modes.jacobian``, central differences of the vector field) at the centred state."""
     model = prepare(params)
-    a = np.asarray(jax.jit(M.jacobian, static_argnums=2)(model, speed_kmh, options))
+    a = np.asarray(jax.jit(linearise.jacobian, static_argnums=2)(model, speed_kmh, options))
     vf = make_vector_field(options)
-    args = (model, M.zero_track(), jnp.asarray(kmh_to_ms(speed_kmh)))
+    args = (model, linearise.zero_track(), jnp.asarray(kmh_to_ms(speed_kmh)))
     x0 = initial_state()
     n = x0.shape[0]
     # Every state component moves each wheel's creepage along one axis only (u and spin_w: xi_x;
@@ -158,7 +160,7 @@ def test_polach_hunting_at_200_kmh(params):
     # linear Kalker (reference car). Measured: Polach 4.358 Hz, zeta 0.0724, 233.7 km/h;
     # Kalker 4.415 Hz, zeta 0.0699, 233.1 km/h. With the mean C_jj at xi = 0 the Polach
     # tangent gave 4.370 Hz, zeta 0.1067 and 249.0 km/h.
-    ms = M.modes(params, 200.0, POLACH)
+    ms = modes_mod.modes(params, 200.0, POLACH)
     i = min(
         (i for i, d in enumerate(ms.dominant) if d.startswith(("bogie", "wheelset"))),
         key=lambda i: ms.damping_ratio[i],
@@ -166,4 +168,6 @@ def test_polach_hunting_at_200_kmh(params):
     assert ms.dominant[i] == "bogie lateral"
     assert ms.frequency_hz[i] == pytest.approx(4.358, abs=0.005)
     assert ms.damping_ratio[i] == pytest.approx(0.0724, abs=0.0005)
-    assert M.critical_speed(params, 150.0, 350.0, options=POLACH) == pytest.approx(233.7, abs=0.5)
+    assert critical_speed_mod.critical_speed(params, 150.0, 350.0, options=POLACH) == pytest.approx(
+        233.7, abs=0.5
+    )

@@ -13,8 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from railjax.engine import RunConfig, TrackSpec, sweep
-from railjax.options import ModelOptions
+from railjax.model.options import ModelOptions
+from railjax.model.trackspec import TrackSpec
+from railjax.solve.plan import RunConfig
+from railjax.solve.sweep import sweep
 
 REFERENCE = np.load(Path(__file__).parent / "data" / "paper_study_metrics_v0.npz")
 FIELDS = ("acc_max", "acc_rms", "u_max", "sum_y_max", "y_over_q_max", "q_min")

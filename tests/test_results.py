@@ -4,11 +4,15 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from railjax import results
-from railjax.engine import POINTS, STATUS_NAMES, Metrics, RunPlan, Series, SweepResult
-from railjax.options import ModelOptions
-from railjax.params import UNITS, load_preset
-from railjax.units import kmh_to_ms
+from railjax.common.units import kmh_to_ms
+from railjax.io import summary
+from railjax.io.results import load_dataset, save_dataset, simulation_to_dataset, sweep_to_dataset
+from railjax.model.options import ModelOptions
+from railjax.model.params import UNITS
+from railjax.model.presets import load_preset
+from railjax.solve.integrate import POINTS, STATUS_NAMES, Metrics, Series
+from railjax.solve.plan import RunPlan
+from railjax.solve.sweep import SweepResult
 
 NQ, NS, NN = 2, 2, 5
 SPEEDS = np.array([100.0, 200.0])
@@ -112,7 +116,7 @@ def params():
 
 def test_dataset_layout(params):
     res = synthetic_sweep()
-    ds = results.sweep_to_dataset(res, params)
+    ds = sweep_to_dataset(res, params)
     assert ds.acc_max.dims == ("quality", "speed", "seed", "point")
     assert ds.u_max.dims == ("quality", "speed", "seed", "wheelset")
     assert ds.acc.dims == ("quality", "speed", "seed", "time", "point")
@@ -154,9 +158,9 @@ def test_dataset_layout(params):
 
 def test_netcdf_round_trip(tmp_path, params):
     res = synthetic_sweep()
-    ds = results.sweep_to_dataset(res, params, include_state=True)
-    path = results.save_dataset(ds, tmp_path / "sweep.nc")
-    back = results.load_dataset(path)
+    ds = sweep_to_dataset(res, params, include_state=True)
+    path = save_dataset(ds, tmp_path / "sweep.nc")
+    back = load_dataset(path)
     assert dict(back.sizes) == dict(ds.sizes)
     assert set(back.variables) == set(ds.variables)
     for name in ds.variables:
@@ -169,7 +173,7 @@ def test_netcdf_round_trip(tmp_path, params):
     assert back.attrs["settings"]["save_rate_hz"] == 50.0
     assert back.attrs["parameters"] == ds.attrs["parameters"]
     # Saving what was loaded gives the same file contents again.
-    again = results.load_dataset(results.save_dataset(back, tmp_path / "again.nc"))
+    again = load_dataset(save_dataset(back, tmp_path / "again.nc"))
     xr.testing.assert_identical(again.drop_attrs(), back.drop_attrs())
 
 
@@ -178,18 +182,18 @@ def test_json_attrs_encoded_on_disk(tmp_path):
         {"a": ("x", np.arange(3.0), {"units": "m", "long_name": "a", "meta": {"k": [1, 2]}})},
         attrs={"settings": {"save_rate_hz": None, "flag": True}, "n": 3, "v": [1.0, 2.0]},
     )
-    path = results.save_dataset(ds, tmp_path / "attrs.nc")
+    path = save_dataset(ds, tmp_path / "attrs.nc")
     raw = xr.load_dataset(path, engine="h5netcdf")
     assert json.loads(raw.attrs["settings"]) == {"save_rate_hz": None, "flag": True}
     assert raw.attrs["json_attrs"] == "settings"
-    back = results.load_dataset(path)
+    back = load_dataset(path)
     assert back.attrs["settings"] == {"save_rate_hz": None, "flag": True}
     assert back.attrs["n"] == 3
     assert back.a.attrs["meta"] == {"k": [1, 2]}
 
 
 def test_atomic_write_leaves_nothing_on_failure(tmp_path, monkeypatch):
-    ds = results.sweep_to_dataset(synthetic_sweep(with_series=False))
+    ds = sweep_to_dataset(synthetic_sweep(with_series=False))
     target = tmp_path / "out.nc"
 
     def fail_mid_write(self, path, *args, **kwargs):
@@ -199,14 +203,14 @@ def test_atomic_write_leaves_nothing_on_failure(tmp_path, monkeypatch):
 
     monkeypatch.setattr(xr.Dataset, "to_netcdf", fail_mid_write)
     with pytest.raises(RuntimeError, match="disk full"):
-        results.save_dataset(ds, target)
+        save_dataset(ds, target)
     assert not target.exists()
     assert list(tmp_path.iterdir()) == []
 
 
 def test_atomic_write_keeps_previous_file(tmp_path, monkeypatch):
-    ds = results.sweep_to_dataset(synthetic_sweep(with_series=False))
-    target = results.save_dataset(ds, tmp_path / "out.nc")
+    ds = sweep_to_dataset(synthetic_sweep(with_series=False))
+    target = save_dataset(ds, tmp_path / "out.nc")
     before = target.read_bytes()
 
     def fail(self, path, *args, **kwargs):
@@ -215,7 +219,7 @@ def test_atomic_write_keeps_previous_file(tmp_path, monkeypatch):
 
     monkeypatch.setattr(xr.Dataset, "to_netcdf", fail)
     with pytest.raises(KeyboardInterrupt):
-        results.save_dataset(ds, target)
+        save_dataset(ds, target)
     assert target.read_bytes() == before
     assert [p.name for p in tmp_path.iterdir()] == ["out.nc"]
 
@@ -224,9 +228,9 @@ def test_stale_temporaries_of_dead_writers_are_removed(tmp_path):
     import subprocess
     import sys
 
-    from railjax.safeio import temporary_name
+    from railjax.common.safeio import temporary_name
 
-    ds = results.sweep_to_dataset(synthetic_sweep(with_series=False))
+    ds = sweep_to_dataset(synthetic_sweep(with_series=False))
     target = tmp_path / "out.nc"
     dead_pid = subprocess.Popen([sys.executable, "-c", "pass"])
     dead_pid.wait()  # reaped: no process has this pid now
@@ -234,7 +238,7 @@ def test_stale_temporaries_of_dead_writers_are_removed(tmp_path):
     stale.write_bytes(b"\x89HDF half a file of a killed writer")
     other = tmp_path / ".other.nc.1.tmp"  # another target's: not ours to touch
     other.write_bytes(b"")
-    results.save_dataset(ds, target)
+    save_dataset(ds, target)
     assert not stale.exists() and other.exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == [".other.nc.1.tmp", "out.nc"]
 
@@ -242,9 +246,7 @@ def test_stale_temporaries_of_dead_writers_are_removed(tmp_path):
 def test_diverged_members_are_nan_in_the_dataset(tmp_path):
     bad = (1, 0, 3)
     res = synthetic_sweep(diverged_member=bad)
-    ds = results.load_dataset(
-        results.save_dataset(results.sweep_to_dataset(res), tmp_path / "d.nc")
-    )
+    ds = load_dataset(save_dataset(sweep_to_dataset(res), tmp_path / "d.nc"))
     assert int(ds.status.values[bad]) == 2 and bool(ds.diverged.values[bad])
     for name in ("acc_max", "acc_rms", "u_max", "sum_y_max", "y_over_q_max", "q_min"):
         a = ds[name].values
@@ -256,15 +258,15 @@ def test_diverged_members_are_nan_in_the_dataset(tmp_path):
 
 
 def test_save_rejects_other_suffix(tmp_path):
-    ds = results.sweep_to_dataset(synthetic_sweep(with_series=False))
+    ds = sweep_to_dataset(synthetic_sweep(with_series=False))
     with pytest.raises(ValueError, match=".nc"):
-        results.save_dataset(ds, tmp_path / "out.h5")
+        save_dataset(ds, tmp_path / "out.h5")
 
 
 def test_summarise_against_numpy_excluding_diverged():
     bad = (1, 0, 3)
     res = synthetic_sweep(diverged_member=bad)
-    s = results.summarise(res)
+    s = summary.summarise(res)
     runs = s["runs"]
     assert len(runs) == NQ * NS
     m = res.metrics
@@ -299,7 +301,7 @@ def test_summarise_leaves_out_non_finite_members():
     res.metrics.acc_rms[0, 0, 2, 1] = np.nan
     res.metrics.acc_max[0, 0, :, 0] = np.nan
     res.metrics.u_max[0, 0, 1, 3] = np.inf
-    r = results.summarise(res)["runs"][0]
+    r = summary.summarise(res)["runs"][0]
     x = np.delete(res.metrics.acc_rms[0, 0, :, 1], 2)
     assert r["points"]["front"]["rms"]["median"] == pytest.approx(np.median(x), rel=1e-12)
     assert r["points"]["centre"]["max"] == {"median": None, "p5": None, "p95": None}
@@ -310,14 +312,14 @@ def test_summarise_leaves_out_non_finite_members():
 
 def test_non_finite_attributes_are_written_as_null(tmp_path):
     ds = xr.Dataset({"a": ("x", np.arange(2.0))}, attrs={"settings": {"rate": np.nan, "n": 2}})
-    raw = xr.load_dataset(results.save_dataset(ds, tmp_path / "nan.nc"), engine="h5netcdf")
+    raw = xr.load_dataset(save_dataset(ds, tmp_path / "nan.nc"), engine="h5netcdf")
     assert raw.attrs["settings"] == '{"rate": null, "n": 2}'  # strict JSON, no NaN token
 
 
 def test_summarise_all_diverged_gives_none():
     res = synthetic_sweep(with_series=False, diverged_member=None)
     res.metrics.diverged[0, 0, :] = True
-    r = results.summarise(res)["runs"][0]
+    r = summary.summarise(res)["runs"][0]
     assert r["n_failed"] == NN
     assert r["points"]["front"]["rms"] == {"median": None, "p5": None, "p95": None}
     assert r["wheelset_max_u_mm"]["median"] == [None] * 4
@@ -329,7 +331,7 @@ def test_plot_sweep_writes_pngs(tmp_path, params):
 
     import jax
 
-    from railjax.plotting import plot_sweep
+    from railjax.io.plotting import plot_sweep
 
     full = synthetic_sweep()
     # QN2 only (it holds the diverged member): fewer PNGs to encode.
@@ -352,7 +354,7 @@ def test_plot_sweep_writes_pngs(tmp_path, params):
 def test_simulation_to_dataset_single_run(tmp_path, params):
     import jax
 
-    from railjax.engine import SimulationResult
+    from railjax.solve.simulate import SimulationResult
 
     res = synthetic_sweep()
     member = (1, 1, 0)  # QN2, 200 km/h, seed 0
@@ -362,12 +364,12 @@ def test_simulation_to_dataset_single_run(tmp_path, params):
         plan=res.plan,
         speed_kmh=200.0,
     )
-    ds = results.simulation_to_dataset(sim, params)
+    ds = simulation_to_dataset(sim, params)
     assert ds.acc_max.dims == ("point",) and ds.u.dims == ("time", "wheelset")
     assert ds.psd.dims == ("point", "frequency") and ds.time_s.dims == ("time",)
     assert float(ds.speed) == 200.0
     np.testing.assert_allclose(ds.peak_frequency.isel(peak=0), F_LINE[1], atol=0.07)
-    back = results.load_dataset(results.save_dataset(ds, tmp_path / "one.nc"))
+    back = load_dataset(save_dataset(ds, tmp_path / "one.nc"))
     np.testing.assert_array_equal(back.acc.values, ds.acc.values)
     assert back.attrs["settings"]["speed_kmh"] == 200.0
     assert back.attrs["settings"]["options"]["creep_law"] == ModelOptions().creep_law

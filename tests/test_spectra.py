@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from railjax import spectra
+from railjax.analysis import spectra
 
 
 def _sine_plus_noise(fs=100.0, duration=300.0, f0=1.3, amp=0.2, noise=0.05, seed=0):

@@ -1,4 +1,5 @@
-"""The assessment in the time loop (railjax.streaming) against the stored-series functions."""
+"""The assessment in the time loop (railjax.analysis.loop_assessment) against the stored-series
+functions."""
 
 import jax
 import jax.numpy as jnp
@@ -7,14 +8,27 @@ import pytest
 from scipy import signal
 
 import railjax
-from railjax import assess
-from railjax import streaming as st
-from railjax.dynamics import prepare
-from railjax.errors import ConfigError
-from railjax.integrate import integrate
-from railjax.options import ModelOptions
-from railjax.plan import RunConfig, check_stable, make_plan
-from railjax.track import quality_sigma, sample_alignment
+from railjax.analysis import loop_assessment as st
+from railjax.analysis import modes, series_assessment
+from railjax.analysis import safety as safety_mod
+from railjax.analysis.comfort import (
+    analog_response,
+    apply_weighting,
+    continuous_comfort,
+    nmv_lateral,
+    sperling_weighting,
+    sperling_wz_welch,
+    wd_sections,
+    weighting_filter,
+)
+from railjax.analysis.safety import instability_rms, sum_y_2m_max
+from railjax.common.errors import ConfigError
+from railjax.model.dynamics import prepare
+from railjax.model.options import ModelOptions
+from railjax.model.spectrum import quality_sigma
+from railjax.model.track import sample_alignment
+from railjax.solve.integrate import integrate
+from railjax.solve.plan import RunConfig, check_stable, make_plan
 
 FS = 400.0  # synthetic rate [Hz]: 0.25 s and 5 s are whole numbers of samples
 STEP = 0.05  # synthetic step [m]: speed 20 m/s at FS
@@ -48,7 +62,7 @@ def _stream(acc, sum_y=None, y=None, q=None, *, i_start=0, f_h=np.nan, step_m=ST
 @pytest.mark.parametrize("fs", [300.0, 555.6, 1111.1])
 def test_wd_sections_equal_the_host_bilinear_design(fs):
     got = np.asarray(jax.jit(st.wd_sos)(fs))
-    ref = assess.weighting_filter("wd", fs, method="bilinear")
+    ref = weighting_filter("wd", fs, method="bilinear")
     np.testing.assert_allclose(got, ref, atol=1e-12)
 
 
@@ -73,7 +87,7 @@ def test_sperling_filter_magnitude_is_the_weighting(fs):
     f = np.array([0.1, 0.3, 1.0, 2.0, 4.0, 6.0, 10.0, 20.0, 30.0])
     h = np.abs(signal.sosfreqz(np.asarray(st.sperling_sos(fs)), worN=f, fs=fs)[1])
     # Bilinear warping: < 1 % to 20 Hz, < 2 % at 30 Hz at the lowest step rate.
-    rel = h / assess.sperling_weighting(f, lateral=True) - 1.0
+    rel = h / sperling_weighting(f, lateral=True) - 1.0
     assert np.all(np.abs(rel) < np.where(f <= 20.0, 0.01, 0.02)), rel
     stable = np.abs(np.roots([1.0, *np.asarray(st.sperling_sos(fs))[1, 4:]]))
     assert np.all(stable < 1.0)
@@ -98,15 +112,15 @@ def test_nmv_and_continuous_comfort_equal_the_stored_series_forms(random_series)
     acc = random_series[0]
     start = int(4 * FS)  # the filters settle over a 'lead-in'
     got = _stream(acc, i_start=start)
-    aw = np.asarray(assess.apply_weighting(assess.weighting_filter("wd", FS, "bilinear"), acc, 0))
+    aw = np.asarray(apply_weighting(weighting_filter("wd", FS, "bilinear"), acc, 0))
     aw = aw[start:]
-    nmv = np.asarray(assess.nmv_lateral(aw, FS, axis=0))
-    nmv_s = np.asarray(assess.nmv_lateral(aw, FS, smooth=True, axis=0))
+    nmv = np.asarray(nmv_lateral(aw, FS, axis=0))
+    nmv_s = np.asarray(nmv_lateral(aw, FS, smooth=True, axis=0))
     np.testing.assert_allclose(got.nmv_y, nmv, rtol=1e-9)
     np.testing.assert_allclose(got.nmv_y_smooth, nmv_s, rtol=1e-9)
     assert int(got.n_comfort_blocks) == aw.shape[0] // int(5 * FS)
     # C_Cy sampled at each 0.25 s boundary: the continuous value there, and at most its max.
-    cc = np.asarray(assess.continuous_comfort(aw, FS, axis=0))
+    cc = np.asarray(continuous_comfort(aw, FS, axis=0))
     hops = np.arange(int(5 * FS) - 1, aw.shape[0], int(0.25 * FS))
     np.testing.assert_allclose(got.cc_y_max, cc[hops].max(axis=0), rtol=1e-9)
     assert np.all(got.cc_y_max <= cc[int(5 * FS) - 1 :].max(axis=0) * (1 + 1e-12))
@@ -121,7 +135,7 @@ def test_nmv_of_blocks_of_known_rms():
     acc = np.stack([a, a, a], axis=1)
     lead = np.zeros((int(5 * FS), 3))
     got = _stream(np.concatenate([lead, acc]), i_start=lead.shape[0])
-    wd1 = abs(assess.analog_response(assess.wd_sections(), 1.0))
+    wd1 = abs(analog_response(wd_sections(), 1.0))
     expect = 6.0 * np.percentile(rms, 95) * wd1
     # The 0.4 Hz high-pass rings at each amplitude change: a few % in the block rms.
     np.testing.assert_allclose(got.nmv_y, expect, rtol=0.05)
@@ -134,11 +148,11 @@ def test_two_metre_means_equal_the_stored_series_forms(random_series):
     for step in (STEP, 0.03):  # 40 intervals, and 66.7 (a partial interval in the kernel)
         got = _stream(acc, sum_y, y, q, i_start=start, step_m=step)
         np.testing.assert_allclose(
-            got.sum_y_2m_max, assess.sum_y_2m_max(sum_y[start:], step, axis=0), rtol=1e-10
+            got.sum_y_2m_max, sum_y_2m_max(sum_y[start:], step, axis=0), rtol=1e-10
         )
         np.testing.assert_allclose(
             got.y_over_q_2m_max,
-            assess.y_over_q_2m_max(y[start:], q[start:], step, axis=0),
+            safety_mod.y_over_q_2m_max(y[start:], q[start:], step, axis=0),
             rtol=1e-10,
         )
 
@@ -146,7 +160,7 @@ def test_two_metre_means_equal_the_stored_series_forms(random_series):
 def test_sperling_in_time_domain_equals_the_welch_index(random_series):
     acc = random_series[0]
     got = _stream(acc, i_start=int(4 * FS))
-    welch = assess.sperling_wz_welch(acc[int(4 * FS) :], FS, axis=0)
+    welch = sperling_wz_welch(acc[int(4 * FS) :], FS, axis=0)
     np.testing.assert_allclose(got.wz_y, welch, rtol=0.01)
 
 
@@ -156,7 +170,7 @@ def test_sperling_of_one_harmonic_is_the_closed_form(f):
     t = np.arange(int(40 * FS)) / FS
     a = amp * np.sin(2 * np.pi * f * t)
     got = _stream(np.stack([a, a, a], 1), i_start=int(10 * FS))
-    b = assess.sperling_weighting(f, lateral=True)
+    b = sperling_weighting(f, lateral=True)
     expect = (1e4 * b**2 * amp**2 / 2) ** 0.15
     np.testing.assert_allclose(got.wz_y, expect, rtol=2e-3)
 
@@ -173,7 +187,7 @@ def test_instability_rms_with_and_without_a_hunting_component():
     without = _stream(acc, np.repeat(drift[:, None], 4, 1), i_start=start, f_h=f_h)
     np.testing.assert_allclose(with_h.instability_rms, amp / np.sqrt(2), rtol=0.01)
     assert np.all(without.instability_rms < 0.01 * amp)
-    ref = assess.instability_rms(drift[:, None] + hunting, FS, f_h, STEP, start=start)
+    ref = instability_rms(drift[:, None] + hunting, FS, f_h, STEP, start=start)
     np.testing.assert_allclose(with_h.instability_rms, ref, rtol=0.01)
 
 
@@ -206,7 +220,7 @@ def short_run():
     tr = sample_alignment(
         jax.random.key(3), quality_sigma("QN2", 200.0), length_m=plan.track_length_m, dx_m=0.25
     )
-    f_h = assess.hunting_frequency(p, v)
+    f_h = modes.hunting_frequency(p, v)
     run = jax.jit(integrate, static_argnames="plan")
     metrics, series = run(plan, prepare(p), tr, v, None, f_h)
     plain = make_plan(RunConfig(length_m=300.0, lead_in_m=60.0, options=KALKER), p, v)
@@ -217,7 +231,7 @@ def short_run():
 def test_time_loop_assessment_equals_the_stored_series_assessment(short_run):
     p, v, f_h, metrics, series, _ = short_run
     ra = jax.tree_util.tree_map(np.asarray, metrics.assessment)
-    ref = assess.assess_series(series, p, v, hunting_hz=f_h, start_m=60.0)
+    ref = series_assessment.assess_series(series, p, v, hunting_hz=f_h, start_m=60.0)
     sf = ref["safety"]
     np.testing.assert_allclose(ra.sum_y_2m_max / 1e3, sf["sum_y_2m_max_kn"], rtol=1e-10)
     np.testing.assert_allclose(ra.y_over_q_2m_max, sf["y_over_q_2m_max"], rtol=1e-10)

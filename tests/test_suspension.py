@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 import railjax
-from railjax import conventions as cv
-from railjax.params import GRAVITY
-from railjax.suspension import (
+from railjax.model import conventions as cv
+from railjax.model.params import GRAVITY
+from railjax.model.suspension import (
     dissipated_power,
     mass_diagonal,
     suspension_elements,

@@ -1,4 +1,5 @@
-"""Tests of railjax.track: spectrum, quality table, synthesis, evaluation, I/O (spec track.md)."""
+"""Tests of railjax.model.track: spectrum, quality table, synthesis, evaluation, I/O (spec
+track.md)."""
 
 import math
 
@@ -8,9 +9,35 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from railjax import track as T
-from railjax import track_io
-from railjax.interp import hermite_uniform
+from railjax.io import track_files as track_io
+from railjax.model import spectrum as spectrum_mod
+from railjax.model.interp import hermite_uniform
+from railjax.model.spectrum import (
+    A_HIGH,
+    A_LOW,
+    QUALITIES,
+    band_variance,
+    cycles_to_omega,
+    isolated_defect_max,
+    omega_to_cycles,
+    one_sided_to_two_sided,
+    ore_b176_psd,
+    psd_mm2_per_cycle_to_si,
+    psd_per_cycle_to_per_rad,
+    psd_per_rad_to_per_cycle,
+    psd_si_to_mm2_per_cycle,
+    quality_sigma,
+    two_sided_to_one_sided,
+)
+from railjax.model.track import (
+    Track,
+    band_pass,
+    band_sigma,
+    evaluate,
+    sample_alignment,
+    track_from_samples,
+    welch_psd,
+)
 
 SIGMA = 1.1e-3  # QN2, 200 km/h
 L, DX = 400.0, 0.25  # short track for the quick checks
@@ -19,7 +46,7 @@ L, DX = 400.0, 0.25  # short track for the quick checks
 def sample(key, sigma=SIGMA, **kw):
     kw.setdefault("length_m", L)
     kw.setdefault("dx_m", DX)
-    return T.sample_alignment(key, sigma, **kw)
+    return sample_alignment(key, sigma, **kw)
 
 
 @pytest.fixture(scope="module")
@@ -30,7 +57,7 @@ def batch64():
     for g in (False, True):
         f = jax.jit(
             jax.vmap(
-                lambda k, g=g: T.sample_alignment(k, SIGMA, length_m=2000.0, dx_m=DX, gaussian=g)
+                lambda k, g=g: sample_alignment(k, SIGMA, length_m=2000.0, dx_m=DX, gaussian=g)
             )
         )
         out[g] = f(keys)
@@ -41,43 +68,52 @@ def batch64():
 
 
 def test_band_variance_closed_form_matches_quadrature_and_spec():
-    for A in (T.A_LOW, T.A_HIGH):
+    for A in (A_LOW, A_HIGH):
         for lo, hi in ((3.0, 25.0), (1.0, 120.0), (25.0, 70.0)):
             num, _ = quad(
-                lambda w, A=A: float(T.ore_b176_psd(w, A)), 2 * math.pi / hi, 2 * math.pi / lo
+                lambda w, A=A: float(ore_b176_psd(w, A)),
+                2 * math.pi / hi,
+                2 * math.pi / lo,
             )
             # quad is accurate to ~1e-12 relative on this smooth integrand.
-            assert float(T.band_variance(A, lo, hi)) == pytest.approx(num, rel=1e-9)
+            assert float(band_variance(A, lo, hi)) == pytest.approx(num, rel=1e-9)
     # The spec prints 2.4028 A (5 significant digits).
-    assert float(T.band_variance(1.0, 3.0, 25.0)) == pytest.approx(2.4028, abs=5e-5)
+    assert float(band_variance(1.0, 3.0, 25.0)) == pytest.approx(2.4028, abs=5e-5)
     # Spec §1: sigma_D1 about 0.71 mm (low) and 1.21 mm (high), printed to 2 decimals of a mm.
-    assert math.sqrt(float(T.band_variance(T.A_LOW, 3, 25))) * 1e3 == pytest.approx(0.71, abs=5e-3)
-    assert math.sqrt(float(T.band_variance(T.A_HIGH, 3, 25))) * 1e3 == pytest.approx(1.21, abs=5e-3)
+    assert math.sqrt(float(band_variance(A_LOW, 3, 25))) * 1e3 == pytest.approx(0.71, abs=5e-3)
+    assert math.sqrt(float(band_variance(A_HIGH, 3, 25))) * 1e3 == pytest.approx(1.21, abs=5e-3)
 
 
 def test_psd_converters_round_trip_and_factors():
     w = np.linspace(0.01, 6.0, 7)
-    s = np.asarray(T.ore_b176_psd(w, T.A_HIGH))
+    s = np.asarray(ore_b176_psd(w, A_HIGH))
     # Round trips are exact up to one rounding per multiply/divide.
     np.testing.assert_allclose(
-        T.psd_per_cycle_to_per_rad(T.psd_per_rad_to_per_cycle(s)), s, rtol=1e-15
+        psd_per_cycle_to_per_rad(psd_per_rad_to_per_cycle(s)),
+        s,
+        rtol=1e-15,
     )
-    np.testing.assert_allclose(
-        T.psd_mm2_per_cycle_to_si(T.psd_si_to_mm2_per_cycle(s)), s, rtol=1e-15
-    )
-    np.testing.assert_allclose(T.two_sided_to_one_sided(T.one_sided_to_two_sided(s)), s, rtol=1e-15)
-    np.testing.assert_allclose(T.cycles_to_omega(T.omega_to_cycles(w)), w, rtol=1e-15)
+    np.testing.assert_allclose(psd_mm2_per_cycle_to_si(psd_si_to_mm2_per_cycle(s)), s, rtol=1e-15)
+    np.testing.assert_allclose(two_sided_to_one_sided(one_sided_to_two_sided(s)), s, rtol=1e-15)
+    np.testing.assert_allclose(cycles_to_omega(omega_to_cycles(w)), w, rtol=1e-15)
     # Spec §1 factor m^2/(rad/m) -> mm^2/(cycle/m): 2 pi 1e6 (exact constant).
-    assert T.psd_si_to_mm2_per_cycle(1.0) == pytest.approx(2 * math.pi * 1e6, rel=1e-15)
+    assert psd_si_to_mm2_per_cycle(1.0) == pytest.approx(2 * math.pi * 1e6, rel=1e-15)
     # Conventions preserve variance: int S_omega d omega == int S_f df == int two-sided over R.
     lo, hi = 2 * math.pi / 25, 2 * math.pi / 3
-    v_rad = quad(lambda w: float(T.ore_b176_psd(w)), lo, hi)[0]
+    v_rad = quad(lambda w: float(ore_b176_psd(w)), lo, hi)[0]
     v_cyc = quad(
-        lambda f: T.psd_per_rad_to_per_cycle(float(T.ore_b176_psd(T.cycles_to_omega(f)))),
-        T.omega_to_cycles(lo),
-        T.omega_to_cycles(hi),
+        lambda f: psd_per_rad_to_per_cycle(float(ore_b176_psd(cycles_to_omega(f)))),
+        omega_to_cycles(lo),
+        omega_to_cycles(hi),
     )[0]
-    v_two = 2 * quad(lambda w: T.one_sided_to_two_sided(float(T.ore_b176_psd(w))), lo, hi)[0]
+    v_two = (
+        2
+        * quad(
+            lambda w: one_sided_to_two_sided(float(ore_b176_psd(w))),
+            lo,
+            hi,
+        )[0]
+    )
     # quad accuracy, as above.
     assert v_cyc == pytest.approx(v_rad, rel=1e-9)
     assert v_two == pytest.approx(v_rad, rel=1e-9)
@@ -88,7 +124,7 @@ def test_welch_psd_is_one_sided_per_rad():
     rng = np.random.default_rng(0)
     dx, s2 = 0.5, 4e-6
     z = rng.normal(scale=math.sqrt(s2), size=(8, 8192))
-    w, p = T.welch_psd(z, dx, segment_m=128.0)
+    w, p = welch_psd(z, dx, segment_m=128.0)
     mean = p.mean(axis=0)[1:-1].mean()
     # ~8 x 127 segments x 128 bins averaged: statistical error well under 1 %.
     assert mean == pytest.approx(s2 * dx / math.pi, rel=0.01)
@@ -104,26 +140,26 @@ def test_quality_table_all_classes_and_boundaries():
     iso = {"QN1": (12, 8, 6, 5, 4), "QN2": (14, 10, 8, 7, 6)}
     for q, sig in expected.items():
         for i, v in enumerate(speeds):
-            assert T.quality_sigma(q, v) == pytest.approx(sig[i] * 1e-3, rel=1e-15)
-            assert T.isolated_defect_max(q, v) == pytest.approx(iso[q][i] * 1e-3, rel=1e-15)
+            assert quality_sigma(q, v) == pytest.approx(sig[i] * 1e-3, rel=1e-15)
+            assert isolated_defect_max(q, v) == pytest.approx(iso[q][i] * 1e-3, rel=1e-15)
             # Just above a class's upper bound falls in the next class (80 < V <= 120, ...).
             if i + 1 < len(speeds):
-                assert T.quality_sigma(q, v + 1e-9) == pytest.approx(sig[i + 1] * 1e-3)
-    assert T.quality_sigma("QN1", 1.0) == pytest.approx(1.5e-3)
-    assert T.quality_sigma("qn2", 200) == pytest.approx(1.1e-3)
+                assert quality_sigma(q, v + 1e-9) == pytest.approx(sig[i + 1] * 1e-3)
+    assert quality_sigma("QN1", 1.0) == pytest.approx(1.5e-3)
+    assert quality_sigma("qn2", 200) == pytest.approx(1.1e-3)
 
 
 @pytest.mark.parametrize("v", [0.0, -10.0, 300.0001, 1e4, math.nan, math.inf, "fast"])
 def test_quality_speed_out_of_range_raises(v):
-    with pytest.raises(T.TrackError, match="km/h"):
-        T.quality_sigma("QN2", v)
+    with pytest.raises(spectrum_mod.TrackError, match="km/h"):
+        quality_sigma("QN2", v)
     with pytest.raises(ValueError):  # TrackError is a ValueError
-        T.isolated_defect_max("QN2", v)
+        isolated_defect_max("QN2", v)
 
 
 def test_unknown_quality_raises():
-    with pytest.raises(T.TrackError, match="unknown track quality 'QN3'"):
-        T.quality_sigma("QN3", 100.0)
+    with pytest.raises(spectrum_mod.TrackError, match="unknown track quality 'QN3'"):
+        quality_sigma("QN3", 100.0)
 
 
 # --- §3 synthesis ---------------------------------------------------------------------------
@@ -163,35 +199,35 @@ def test_mean_near_zero(batch64):
 
 @pytest.mark.parametrize("gaussian", [False, True])
 def test_d1_sigma_equals_level(gaussian, batch64):
-    s = np.asarray(T.band_sigma(batch64[gaussian].stationary_values(), DX))
+    s = np.asarray(band_sigma(batch64[gaussian].stationary_values(), DX))
     # Exact by construction (scaling uses the same band-pass): only rounding remains, far
     # inside the 0.5 % the spec's check asks for.
     np.testing.assert_allclose(s, SIGMA, rtol=1e-9)
 
 
 def test_vmap_over_sigma_inside_jit():
-    levels = jnp.array([T.quality_sigma(q, 200.0) for q in T.QUALITIES])
+    levels = jnp.array([quality_sigma(q, 200.0) for q in QUALITIES])
     f = jax.jit(jax.vmap(lambda s: sample(jax.random.key(3), s)))
     tr = f(levels)
-    s = T.band_sigma(tr.stationary_values(), DX)
+    s = band_sigma(tr.stationary_values(), DX)
     np.testing.assert_allclose(s, levels, rtol=1e-9)  # exact up to rounding
 
 
 def test_unscaled_level_follows_A():
     # Without sigma, the D1 variance of the synthesis is the PSD's band variance on average.
     keys = jax.random.split(jax.random.key(9), 32)
-    tr = jax.vmap(lambda k: T.sample_alignment(k, None, length_m=2000.0, dx_m=DX, A=T.A_LOW))(keys)
-    var = float(np.mean(np.asarray(T.band_sigma(tr.stationary_values(), DX)) ** 2))
+    tr = jax.vmap(lambda k: sample_alignment(k, None, length_m=2000.0, dx_m=DX, A=A_LOW))(keys)
+    var = float(np.mean(np.asarray(band_sigma(tr.stationary_values(), DX)) ** 2))
     # 32 x ~80 D1 wavelengths per track: ensemble error of a few %; 10 % margin.
-    assert var == pytest.approx(float(T.band_variance(T.A_LOW, 3, 25)), rel=0.1)
+    assert var == pytest.approx(float(band_variance(A_LOW, 3, 25)), rel=0.1)
 
 
 @pytest.mark.parametrize("gaussian", [False, True])
 def test_averaged_welch_matches_target_within_1db(gaussian, batch64):
-    w, p = T.welch_psd(batch64[gaussian].stationary_values(), DX)
+    w, p = welch_psd(batch64[gaussian].stationary_values(), DX)
     p = p.mean(axis=0)
-    level = SIGMA**2 / float(T.band_variance(1.0, 3.0, 25.0))
-    target = np.asarray(T.ore_b176_psd(w, level))
+    level = SIGMA**2 / float(band_variance(1.0, 3.0, 25.0))
+    target = np.asarray(ore_b176_psd(w, level))
     band = (w >= 2 * math.pi / 25) & (w <= 2 * math.pi / 3)
     err_db = 10 * np.log10(p[band] / target[band])
     # Spec §5 band: +-1 dB over D1 (measured about +-0.5 dB with 64 x 2 km).
@@ -212,7 +248,7 @@ def test_vmap_equals_loop_and_jit_equals_eager():
 
 
 def test_slopes_are_the_derivative_of_values():
-    tr = T.sample_alignment(jax.random.key(4), SIGMA, length_m=200.0, dx_m=0.05, taper_m=10.0)
+    tr = sample_alignment(jax.random.key(4), SIGMA, length_m=200.0, dx_m=0.05, taper_m=10.0)
     v, s = np.asarray(tr.values), np.asarray(tr.slopes)
     fd = (v[2:] - v[:-2]) / (2 * 0.05)
     # Central difference error ~ (omega dx)^2 / 6 on the shortest (1 m) waves: < 1 % rms.
@@ -237,13 +273,13 @@ def test_slopes_are_the_derivative_of_values():
     ],
 )
 def test_bad_config_raises(kw, match):
-    with pytest.raises(T.TrackError, match=match):
+    with pytest.raises(spectrum_mod.TrackError, match=match):
         sample(jax.random.key(0), **kw)
 
 
 @pytest.mark.parametrize("sigma", [0.0, -1e-3, math.nan])
 def test_bad_sigma_raises(sigma):
-    with pytest.raises(T.TrackError, match="sigma"):
+    with pytest.raises(spectrum_mod.TrackError, match="sigma"):
         sample(jax.random.key(0), sigma)
 
 
@@ -252,12 +288,12 @@ def test_bad_sigma_raises(sigma):
 
 @pytest.fixture(scope="module")
 def short_track():
-    return T.sample_alignment(jax.random.key(11), SIGMA, length_m=100.0, dx_m=DX, taper_m=10.0)
+    return sample_alignment(jax.random.key(11), SIGMA, length_m=100.0, dx_m=DX, taper_m=10.0)
 
 
 def test_evaluate_matches_nodes(short_track):
     tr = short_track
-    v, s = T.evaluate(tr, tr.x)
+    v, s = evaluate(tr, tr.x)
     # Hermite basis at t = 0 is exactly (1, 0, 0, 0); at the last node t = 1 exactly.
     np.testing.assert_allclose(v, tr.values, rtol=0, atol=1e-18)
     np.testing.assert_allclose(s, tr.slopes, rtol=0, atol=1e-15)
@@ -267,29 +303,29 @@ def test_evaluate_is_c1_and_slope_is_derivative(short_track):
     tr = short_track
     nodes = tr.x[1:-1:7]
     eps = 1e-9
-    vl, sl = T.evaluate(tr, nodes - eps)
-    vr, sr = T.evaluate(tr, nodes + eps)
+    vl, sl = evaluate(tr, nodes - eps)
+    vr, sr = evaluate(tr, nodes + eps)
     # Jumps must be O(eps * derivative): slope ~1e-3, curvature ~1e-3 1/m.
     np.testing.assert_allclose(vl, vr, rtol=0, atol=1e-11)
     np.testing.assert_allclose(sl, sr, rtol=0, atol=1e-9)
     x = jnp.linspace(-1.0, 101.0, 997)
     h = 1e-5
-    fd = (T.evaluate(tr, x + h)[0] - T.evaluate(tr, x - h)[0]) / (2 * h)
-    _, s = T.evaluate(tr, x)
+    fd = (evaluate(tr, x + h)[0] - evaluate(tr, x - h)[0]) / (2 * h)
+    _, s = evaluate(tr, x)
     # Central difference of a cubic: error h^2 |f'''| / 6 plus rounding ~1e-18/1e-5.
     np.testing.assert_allclose(fd, s, rtol=0, atol=1e-9)
     # jax.grad of the value is the returned slope (same polynomial).
-    g = jax.vmap(jax.grad(lambda xx: T.evaluate(tr, xx)[0]))(x)
+    g = jax.vmap(jax.grad(lambda xx: evaluate(tr, xx)[0]))(x)
     np.testing.assert_allclose(g, s, rtol=0, atol=1e-14)
 
 
 def test_evaluate_outside_the_track(short_track):
     tr = short_track
-    v, s = T.evaluate(tr, jnp.array([-50.0, -1e-12, 0.0]))
+    v, s = evaluate(tr, jnp.array([-50.0, -1e-12, 0.0]))
     np.testing.assert_array_equal(v, 0.0)
     np.testing.assert_array_equal(s, 0.0)
     # Beyond the end: held at the last node's value, zero slope.
-    v, s = T.evaluate(tr, jnp.array([100.0 + 1e-9, 150.0, 1e9]))
+    v, s = evaluate(tr, jnp.array([100.0 + 1e-9, 150.0, 1e9]))
     np.testing.assert_allclose(v, float(tr.values[-1]), rtol=1e-12)
     np.testing.assert_array_equal(s, 0.0)
 
@@ -317,15 +353,15 @@ def test_hermite_is_exact_for_cubics():
 def test_evaluate_gradients_finite_and_jittable(short_track):
     tr = short_track
     x = jnp.array([-5.0, 0.0, 0.1, 5.0, 10.0, 37.3, 100.0, 120.0])
-    gx = jax.vmap(jax.grad(lambda xx: T.evaluate(tr, xx)[1]))(x)
+    gx = jax.vmap(jax.grad(lambda xx: evaluate(tr, xx)[1]))(x)
     assert np.all(np.isfinite(gx))
     # Gradient w.r.t. the track itself (the nodes) is finite too.
-    gv = jax.grad(lambda t: jnp.sum(T.evaluate(t, x)[0]))(tr)
+    gv = jax.grad(lambda t: jnp.sum(evaluate(t, x)[0]))(tr)
     assert np.all(np.isfinite(gv.values)) and np.all(np.isfinite(gv.slopes))
-    f = jax.jit(T.evaluate)
-    np.testing.assert_allclose(f(tr, x)[0], T.evaluate(tr, x)[0], rtol=0, atol=1e-18)
+    f = jax.jit(evaluate)
+    np.testing.assert_allclose(f(tr, x)[0], evaluate(tr, x)[0], rtol=0, atol=1e-18)
     # dx is a leaf: a different step (same n) does not retrace.
-    f(T.Track(tr.values, tr.slopes, jnp.asarray(0.5, jnp.float64), taper_m=tr.taper_m), x)
+    f(Track(tr.values, tr.slopes, jnp.asarray(0.5, jnp.float64), taper_m=tr.taper_m), x)
     assert f._cache_size() == 1
 
 
@@ -334,9 +370,9 @@ def test_band_pass_is_linear_and_removes_out_of_band():
     x = np.arange(n) * dx
     # One in-band (10 m, an exact FFT bin) and two out-of-band sinusoids.
     z = np.sin(2 * np.pi * x / 10.0) + np.sin(2 * np.pi * x / 100.0) + np.sin(2 * np.pi * x / 1.0)
-    bp = np.asarray(T.band_pass(z, dx))
+    bp = np.asarray(band_pass(z, dx))
     np.testing.assert_allclose(bp, np.sin(2 * np.pi * x / 10.0), atol=1e-12)  # exact bins
-    assert float(T.band_sigma(z, dx)) == pytest.approx(1 / math.sqrt(2), rel=1e-12)
+    assert float(band_sigma(z, dx)) == pytest.approx(1 / math.sqrt(2), rel=1e-12)
 
 
 # --- I/O --------------------------------------------------------------------------------------
@@ -398,23 +434,23 @@ def test_load_resamples_and_shifts_to_zero(tmp_path):
 def test_bad_csv_raises(tmp_path, text, match):
     p = tmp_path / "bad.csv"
     p.write_text(text)
-    with pytest.raises(T.TrackError, match=match) as exc:
+    with pytest.raises(spectrum_mod.TrackError, match=match) as exc:
         track_io.load_alignment(p, dx_m=DX)
     assert "\n" not in str(exc.value)
 
 
 def test_bad_files_raise(tmp_path, short_track):
-    with pytest.raises(T.TrackError, match="cannot read"):
+    with pytest.raises(spectrum_mod.TrackError, match="cannot read"):
         track_io.load_alignment(tmp_path / "missing.csv", dx_m=DX)
-    with pytest.raises(T.TrackError, match=r"\.csv or \.npz"):
+    with pytest.raises(spectrum_mod.TrackError, match=r"\.csv or \.npz"):
         track_io.load_alignment(tmp_path / "a.txt", dx_m=DX)
-    with pytest.raises(T.TrackError, match=r"\.csv or \.npz"):
+    with pytest.raises(spectrum_mod.TrackError, match=r"\.csv or \.npz"):
         track_io.save_alignment(tmp_path / "a.txt", short_track)
     np.savez(tmp_path / "w.npz", distance_m=np.arange(5.0))
-    with pytest.raises(T.TrackError, match="missing array"):
+    with pytest.raises(spectrum_mod.TrackError, match="missing array"):
         track_io.load_alignment(tmp_path / "w.npz", dx_m=DX)
     (tmp_path / "junk.npz").write_bytes(b"not a zip")
-    with pytest.raises(T.TrackError, match="cannot read"):
+    with pytest.raises(spectrum_mod.TrackError, match="cannot read"):
         track_io.load_alignment(tmp_path / "junk.npz", dx_m=DX)
-    with pytest.raises(T.TrackError, match="step must be positive"):
-        T.track_from_samples(np.arange(10.0), np.zeros(10), dx_m=0.0)
+    with pytest.raises(spectrum_mod.TrackError, match="step must be positive"):
+        track_from_samples(np.arange(10.0), np.zeros(10), dx_m=0.0)

@@ -14,10 +14,12 @@ import pytest
 from tracing import traces
 
 import railjax
-from railjax import tune as T
 from railjax.cli import main
-from railjax.errors import ConfigError
-from railjax.optimize import make_optimizer, minimise
+from railjax.common.errors import ConfigError
+from railjax.studies import tune as tune_mod
+from railjax.studies.objective import DIVERGED_PENALTY, Objective, soft_growth_rate
+from railjax.studies.optimize import make_optimizer, minimise
+from railjax.studies.tune import check_gradient, tuning_problem
 
 LIGHT = railjax.ModelOptions(creep_law="kalker")  # what `railjax tune --creep-law kalker` runs
 SMALL_RUN = dict(length_m=30.0, lead_in_m=45.0, options=LIGHT)
@@ -28,7 +30,7 @@ def problem(params):
     # 232 km/h lies just below the car's linear critical speed (233 km/h): the stability
     # penalty is active and its eigenvalue gradient enters the checked gradient; so does the
     # flange penalty.
-    return T.tuning_problem(
+    return tuning_problem(
         params,
         ["c_yc", "c_xc"],
         bounds={"c_xc": (5e3, 2e5)},
@@ -41,7 +43,7 @@ def problem(params):
 
 
 def test_log_coordinates_round_trip_and_stay_inside_the_bounds(params):
-    t = T.tuning_problem(params, ["c_yc", "k_yc"], bounds={"k_yc": (1e4, 1e6)}).tunable
+    t = tuning_problem(params, ["c_yc", "k_yc"], bounds={"k_yc": (1e4, 1e6)}).tunable
     np.testing.assert_allclose(t.z0()[0], 0.0)  # unbounded: z = log(p / p0)
     values = np.array([2.0 * t.initial[0], 3.0e5])
     np.testing.assert_allclose(np.asarray(t.values(t.coordinates(values))), values, rtol=1e-12)
@@ -74,7 +76,7 @@ def test_log_coordinates_round_trip_and_stay_inside_the_bounds(params):
 def test_bad_problems_are_refused_with_the_reason(params, kwargs, match):
     kwargs = {"names": ["c_yc", "c_xc"], **kwargs}
     with pytest.raises((ConfigError, ValueError), match=match):
-        T.tuning_problem(params, kwargs.pop("names"), **kwargs)
+        tuning_problem(params, kwargs.pop("names"), **kwargs)
 
 
 @pytest.mark.parametrize("name, lr", [("adamm", 0.1), ("adam", 0.0), ("adam", float("nan"))])
@@ -84,7 +86,7 @@ def test_bad_optimizers_are_refused(name, lr):
 
 
 def test_gradient_of_the_monte_carlo_objective_matches_central_differences(problem):
-    check = T.check_gradient(problem, mode="forward")
+    check = check_gradient(problem, mode="forward")
     assert check["rel_err"] < 1e-5, check
     loss, aux = problem.compiled("loss")(jnp.zeros(2), problem.members(problem.seeds))
     # Every part carries gradient: the ride term and the active penalties.
@@ -95,12 +97,12 @@ def test_gradient_of_the_monte_carlo_objective_matches_central_differences(probl
 
 
 def test_soft_growth_rate_bounds_the_least_damped_eigenvalue(params):
-    from railjax.dynamics import prepare
-    from railjax.modes import modes
+    from railjax.analysis.modes import modes
+    from railjax.model.dynamics import prepare
 
     model = prepare(params)
     hard = float(np.max(modes(params, 232.0).eigenvalues.real))
-    soft = float(jax.jit(T.soft_growth_rate, static_argnums=2)(model, 232.0, 0.02))
+    soft = float(jax.jit(soft_growth_rate, static_argnums=2)(model, 232.0, 0.02))
     assert hard <= soft <= hard + 0.02 * math.log(38.0)
 
 
@@ -128,7 +130,7 @@ def test_reverse_mode_equals_forward_mode_and_a_diverged_member_costs_a_finite_p
         first_twice = (seeds[jnp.array([0, 0])], sigmas[jnp.array([0, 0])], speeds[:2])
         survivor = problem.compiled("loss")(z, first_twice)[1]
         expected = (
-            0.5 * (survivor["rms_worst"] + survivor["flange_penalty"] + T.DIVERGED_PENALTY)
+            0.5 * (survivor["rms_worst"] + survivor["flange_penalty"] + DIVERGED_PENALTY)
             + aux["critical_penalty"]
         )
         assert float(loss) == pytest.approx(float(expected), rel=1e-12)
@@ -137,17 +139,17 @@ def test_reverse_mode_equals_forward_mode_and_a_diverged_member_costs_a_finite_p
 
 def test_tuning_descends_records_both_objectives_and_never_retraces(problem, tmp_path):
     with traces() as first:
-        r1 = T.tune(problem, steps=2, learning_rate=0.05)
+        r1 = tune_mod.tune(problem, steps=2, learning_rate=0.05)
     with traces() as later:
-        r2 = T.tune(problem, steps=4, learning_rate=0.05)
+        r2 = tune_mod.tune(problem, steps=4, learning_rate=0.05)
     assert "update" in first  # the probe sees the first run's compilations
     assert later == []
     # A new starting car, new bounds and new seeds of the same counts reuse every program.
-    other = T.tuning_problem(problem.params, ["c_yc", "c_xc"], bounds={"c_xc": (6e3, 1e5)},
+    other = tuning_problem(problem.params, ["c_yc", "c_xc"], bounds={"c_xc": (6e3, 1e5)},
                              n_seeds=2, n_validation_seeds=2, seed0=7, min_critical_kmh=232.0,
                              flange_weight=0.1, **SMALL_RUN)  # fmt: skip
     with traces() as again:
-        T.tune(other, steps=1, learning_rate=0.05)
+        tune_mod.tune(other, steps=1, learning_rate=0.05)
     assert again == []
     h = r2.history
     assert [e["step"] for e in h] == list(range(5))
@@ -160,10 +162,10 @@ def test_tuning_descends_records_both_objectives_and_never_retraces(problem, tmp
     path = r2.save_preset(tmp_path / "tuned.json")
     tuned = railjax.load_preset(path)
     assert float(tuned.dampers.c_yc) == pytest.approx(r2.final["params"]["c_yc"], rel=1e-15)
-    meta = railjax.params.preset_metadata(path)
+    meta = railjax.model.presets.preset_metadata(path)
     assert meta["c_yc"]["source"].startswith("tuned by railjax tune from 15205 N s/m")
     assert "2 training seeds" in meta["c_xc"]["source"]
-    assert meta["m_c"]["source"] == railjax.params.preset_metadata()["m_c"]["source"]
+    assert meta["m_c"]["source"] == railjax.model.presets.preset_metadata()["m_c"]["source"]
 
 
 def test_minimise_lbfgs_and_early_stopping_on_a_quadratic():
@@ -233,7 +235,7 @@ def test_cli_tune_json_preset_and_plot(problem, tmp_path, capsys):
     assert main(["modes", "--preset", str(out), "--speed-kmh", "100", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)
     from railjax.cli import build_parser
-    from railjax.cli._common import vehicle_params
+    from railjax.cli.common import vehicle_params
 
     for cmd in ("simulate", "modes", "paper"):
         ns = build_parser().parse_args([cmd, "--preset", str(out)])
@@ -241,10 +243,11 @@ def test_cli_tune_json_preset_and_plot(problem, tmp_path, capsys):
 
 
 def test_paper_report_names_a_changed_car():
-    from railjax.paper.report import _md_intro
+    from railjax.studies.paper.markdown import _md_intro
 
     st = {"preset": "tuned.json", "changed_from_reference": ["c_xc", "c_yc"],
-          "preset_values": railjax.params.to_dict(railjax.load_preset()), "include_gravity": False,
+          "preset_values": railjax.model.params.to_dict(railjax.load_preset()),
+          "include_gravity": False,
           "vmax_kmh": 200.0, "sigmas_mm": {"QN1": 0.8, "QN2": 1.1}, "lambda_band_m": [1, 120],
           "n_seeds": 2, "length_m": 60.0, "lead_in_m": 100.0, "speeds_kmh": [100, 200],
           "options": {"creep_law": "polach"}}  # fmt: skip
@@ -256,19 +259,19 @@ def test_paper_report_names_a_changed_car():
 def test_nmv_objective_gradient_matches_central_differences(params):
     # One 5 s comfort block of evaluated stretch at 200 km/h: 280 m; track smooth enough that
     # no wheelset reaches the flange (whose kinks would blur the finite differences).
-    nmv = T.Objective(terms="nmv_worst")  # no stability penalty
-    p = T.tuning_problem(params, ["c_yc"], objective=nmv, sigma_m=0.5e-3, n_seeds=2,
+    nmv = Objective(terms="nmv_worst")  # no stability penalty
+    p = tuning_problem(params, ["c_yc"], objective=nmv, sigma_m=0.5e-3, n_seeds=2,
                          n_validation_seeds=1, length_m=280.0, lead_in_m=45.0,
                          options=LIGHT)  # fmt: skip
     loss, aux = p.compiled("loss")(jnp.zeros(1), p.members(p.seeds))
     assert 0.05 < float(aux["nmv_worst"]) < 3.0  # N_MV lateral of a good track: comfortable
     assert float(aux["u_max_m"]) < 0.5 * float(params.track.clearance)
     assert float(loss) == pytest.approx(float(aux["nmv_worst"]))
-    check = T.check_gradient(p, mode="forward", h=1e-4)
+    check = check_gradient(p, mode="forward", h=1e-4)
     assert check["rel_err"] < 1e-5, check
     with pytest.raises(ConfigError, match="5 s comfort block"):
-        T.tuning_problem(params, ["c_yc"], objective="nmv_worst", length_m=200.0)
+        tuning_problem(params, ["c_yc"], objective="nmv_worst", length_m=200.0)
     # 4.99 s of evaluated run at 100 km/h: no block (138.6 m).
     with pytest.raises(ConfigError, match="5 s comfort block"):
-        T.tuning_problem(params, ["c_yc"], objective="nmv_worst", speeds_kmh=[100.0],
+        tuning_problem(params, ["c_yc"], objective="nmv_worst", speeds_kmh=[100.0],
                          length_m=138.6, lead_in_m=100.0)  # fmt: skip

@@ -7,9 +7,11 @@ import pytest
 from tracing import traces
 
 import railjax
-from railjax.engine import RunConfig, TrackSpec, sweep
-from railjax.errors import ConfigError
-from railjax.vary import SET_DIM, parameter_design, parse_vary
+from railjax.common.errors import ConfigError
+from railjax.model.trackspec import TrackSpec
+from railjax.model.vary import SET_DIM, parameter_design, parse_vary
+from railjax.solve.plan import RunConfig
+from railjax.solve.sweep import sweep
 
 RUN = dict(config=RunConfig(length_m=22.0, lead_in_m=25.0), track=TrackSpec(taper_m=5.0), n_seeds=2)
 GRID = {"c_yc": [10e3, 20e3], "conicity": [0.15, 0.25]}
@@ -109,7 +111,7 @@ def test_step_is_stable_for_the_most_demanding_set(params):
 
 
 def test_vary_dataset_has_one_dimension_per_parameter(params, grid_sweep):
-    from railjax.results import sweep_to_dataset
+    from railjax.io.results import sweep_to_dataset
 
     ds = sweep_to_dataset(grid_sweep, params)
     assert ds.acc_rms.dims == ("c_yc", "conicity", "quality", "speed", "seed", "point")
@@ -123,7 +125,7 @@ def test_vary_dataset_has_one_dimension_per_parameter(params, grid_sweep):
 
 
 def test_vary_summary_nests_one_level_per_parameter(grid_sweep):
-    from railjax.results import summarise
+    from railjax.io.summary import summarise
 
     s = summarise(grid_sweep)
     assert len(s["runs"]) == 4 and s["vary"]["dims"] == ["c_yc", "conicity"]

@@ -3,7 +3,8 @@
 Conventions: SI units unless the option name says otherwise (``--speed-kmh``); ``--json`` prints
 exactly one JSON object on stdout while progress and logs go to stderr; bad arguments end with a
 one-line ``railjax: error: ...`` message and exit status 2, and so does a job too large for the
-machine (:mod:`railjax.resources`; ``--max-memory-gb`` sets the memory limit), before any work.
+machine (:mod:`railjax.common.resources`; ``--max-memory-gb`` sets the memory limit), before any
+work.
 """
 
 from __future__ import annotations
@@ -12,8 +13,8 @@ import importlib
 import os
 import sys
 
-from railjax.cli._common import ArgumentParser, CliError, cluster_spec, emit_error
-from railjax.errors import ConfigError
+from railjax.cli.common import ArgumentParser, CliError, cluster_spec, emit_error
+from railjax.common.errors import ConfigError
 
 # Sub-command -> module exposing ``add_parser(subparsers)``; each parser sets ``run``.
 COMMANDS = {
@@ -49,10 +50,10 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``railjax`` executable; returns the exit status.
 
     SIGINT and SIGTERM end a command with status 130 and 143, never with a half-written file
-    (:mod:`railjax.cli._signals`); called with ``argv`` (in-process), the caller's signal
+    (:mod:`railjax.cli.signals`); called with ``argv`` (in-process), the caller's signal
     handlers are restored on return.
     """
-    from railjax.cli._signals import handle_signals
+    from railjax.cli.signals import handle_signals
 
     # First, before JAX is imported (``import railjax.cli`` does not import it): a signal from
     # here on ends the process cleanly whatever the main thread is doing. The process's own
@@ -60,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     with handle_signals(restore=argv is not None):
         parser = build_parser()
         args = parser.parse_args(argv)
-        from railjax.resources import limits
+        from railjax.common.resources import limits
         from railjax.runtime import configure
 
         # The CLI owns its process: float64, and one XLA CPU device per core unless

@@ -1,14 +1,15 @@
 """``railjax identify``: fit the paper's unstated parameters to its published observables.
 
-Runs :func:`railjax.identify.identify`: the named unknowns (default: conicity, contact-angle
+Runs :func:`railjax.studies.identify.identify`: the named unknowns (default: conicity, contact-angle
 parameter, wheel transverse radius, floor depth, alignment amplitude factor), each in its
 plausible range (``--bounds`` replaces one), fitted by Levenberg-Marquardt to the paper's Table 2,
 its 3.6 Hz hunting line and its |u| < 6 mm at 200 km/h, over QN2 realisations (``--seeds``); then
 the synthesised wavelength band on a small grid (``--band-grid``). ``--out`` writes the identified
 car as a preset file (the ``dumitriu2016-identified`` preset is one), ``--plot`` the residual per
-observable before and after. ``--json`` prints :meth:`railjax.identify.IdentifyResult.to_dict`:
-values, ranges and whether a bound was hit, residuals, the Table 2 medians, the Fisher
-information (standard errors, correlations, eigen-directions) and the iteration history.
+observable before and after. ``--json`` prints
+:meth:`railjax.studies.identify.IdentifyResult.to_dict`: values, ranges and whether a bound was hit,
+residuals, the Table 2 medians, the Fisher information (standard errors, correlations,
+eigen-directions) and the iteration history.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import math
 import sys
 from pathlib import Path
 
-from railjax.cli._common import (
+from railjax.cli.common import (
     CliError,
     add_memory_argument,
     add_vehicle_arguments,
@@ -28,7 +29,7 @@ from railjax.cli._common import (
     save_figure,
     vehicle_params,
 )
-from railjax.cli.tune import _bounds
+from railjax.cli.tune import parse_bounds
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -125,25 +126,26 @@ def _check_args(args) -> None:
 
 def run(args) -> int:
     """Execute ``railjax identify``; returns the exit status."""
-    from railjax.errors import ConfigError
-    from railjax.identify import check_identification, check_unknowns, identify
-    from railjax.options import ModelOptions
-    from railjax.params import ParameterError
-    from railjax.plan import RunConfig, TrackSpec
-    from railjax.track import TrackError
-    from railjax.validate import check_seeds
+    from railjax.common.checks import check_seeds
+    from railjax.common.errors import ConfigError, ParameterError
+    from railjax.model.options import ModelOptions
+    from railjax.model.spectrum import TrackError
+    from railjax.model.trackspec import TrackSpec
+    from railjax.solve.plan import RunConfig
+    from railjax.studies.identification import check_identification, check_unknowns
+    from railjax.studies.identify import identify
 
     _check_args(args)
     grid = _band_grid(args.band_grid)
     options = ModelOptions(creep_law=args.creep_law)
     try:
         params = vehicle_params(args)
-        names, box = check_unknowns(args.params, _bounds(args.bounds))  # before the log line
+        names, box = check_unknowns(args.params, parse_bounds(args.bounds))  # before the log line
         if args.seeds >= 1:
             check_seeds(args.seed0, args.seeds, seed_name="--seed0", count_name="--seeds")
             config = RunConfig(length_m=args.length_m, lead_in_m=args.lead_in_m, options=options)
             check_identification(params, names, box, config, TrackSpec(), args.seeds)
-        settings = dict(bounds=_bounds(args.bounds), n_seeds=args.seeds, seed0=args.seed0,
+        settings = dict(bounds=parse_bounds(args.bounds), n_seeds=args.seeds, seed0=args.seed0,
                         length_m=args.length_m, lead_in_m=args.lead_in_m,
                         options=options)  # fmt: skip
         if grid is not None:  # every band of the grid must be a valid synthesis before any run
@@ -165,7 +167,7 @@ def run(args) -> int:
         raise CliError(f"identification stopped: {exc}") from None
     report = result.to_dict()
     if args.plot is not None:  # the figure first: one that fails leaves no preset behind
-        from railjax.plotting import plot_identification
+        from railjax.io.study_plots import plot_identification
 
         save_figure(plot_identification(report), args.plot)
     if args.out is not None:
@@ -182,7 +184,7 @@ def run(args) -> int:
 
 
 def _print_report(report: dict) -> None:
-    from railjax.identify import _unit_suffix
+    from railjax.studies.identify import unit_suffix
 
     bound = report["at_bound"]
     info = report["information"]
@@ -199,7 +201,7 @@ def _print_report(report: dict) -> None:
         else:
             note = f"+-{100 * sd[n]:.1f} %"
         print(f"  {n:<24} {report['start'][n]:.4g} -> {report['values'][n]:.4g}"
-              f"{_unit_suffix(n)} (range {lo:g}-{hi:g}; {note})")  # fmt: skip
+              f"{unit_suffix(n)} (range {lo:g}-{hi:g}; {note})")  # fmt: skip
     t = report["table2"]
     print(f"Table 2 values inside the seeds' 5-95 % band: {t['inside_band_start']} -> "
           f"{t['inside_band']} of 12")  # fmt: skip

@@ -19,7 +19,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from railjax.cli._common import (
+from railjax.cli.common import (
     CliError,
     add_vary_argument,
     add_vehicle_arguments,
@@ -30,8 +30,8 @@ from railjax.cli._common import (
     vary_grid,
     vehicle_params,
 )
-from railjax.errors import ConfigError
-from railjax.units import SPEED_MAX_KMH, SPEED_MIN_KMH, check_speeds_kmh
+from railjax.common.errors import ConfigError
+from railjax.common.units import SPEED_MAX_KMH, SPEED_MIN_KMH, check_speeds_kmh
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -82,8 +82,8 @@ def _write_campbell(path: Path, params, speeds_kmh, crit) -> None:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from railjax.modes import modes_vs_speed
-    from railjax.plotting import plot_campbell
+    from railjax.analysis.modes import modes_vs_speed
+    from railjax.io.study_plots import plot_campbell
 
     # The Campbell diagram needs more than the requested speeds to show trends.
     lo, hi = float(min(speeds_kmh.min(), 20.0)), float(max(speeds_kmh.max(), 300.0))
@@ -135,7 +135,7 @@ def _write_map(path: Path, cmap, speeds_kmh) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from railjax.plotting import plot_critical_speed_map
+    from railjax.io.study_plots import plot_critical_speed_map
 
     fig, ax = plt.subplots(figsize=(7, 5), layout="constrained")
     plot_critical_speed_map(cmap, speed_kmh=speeds_kmh, ax=ax)
@@ -160,17 +160,17 @@ def _print_map(cmap, maps) -> None:
 
 def _run_vary(args, params, speeds_kmh) -> int:
     """``railjax modes --vary ...``: the critical-speed map and the least-damped modes."""
-    from railjax import modes as M
-    from railjax.params import ParameterError
-    from railjax.vary import parameter_design, parameter_sets
+    from railjax.analysis import critical_speed
+    from railjax.common.errors import ParameterError
+    from railjax.model.vary import parameter_design, parameter_sets
 
     grid = vary_grid(args)
     try:
         # Bad values are reported before any log line (the error is the only output).
         n_sets = len(parameter_sets(params, parameter_design(grid)))
         log(f"critical speed of {n_sets} parameter set(s)")
-        cmap = M.critical_speed_map(params, grid)
-        maps = [M.modes_map(params, grid, v) for v in speeds_kmh]
+        cmap = critical_speed.critical_speed_map(params, grid)
+        maps = [critical_speed.modes_map(params, grid, v) for v in speeds_kmh]
     except (ConfigError, ParameterError) as exc:
         raise CliError(str(exc)) from None
     if args.plot is not None:
@@ -189,7 +189,8 @@ def run(args) -> int:
     _check_args(args)
     import numpy as np
 
-    from railjax import modes as M
+    from railjax.analysis import critical_speed
+    from railjax.analysis import modes as modes_mod
 
     params = vehicle_params(args)
     if args.vary:
@@ -197,9 +198,9 @@ def run(args) -> int:
 
     speeds_kmh = np.asarray(args.speed_kmh, dtype=float)
     log(f"linearising at {len(speeds_kmh)} speed(s)")
-    result = M.modes_vs_speed(params, speeds_kmh)
+    result = modes_mod.modes_vs_speed(params, speeds_kmh)
     log("searching the linear critical speed")
-    crit = M.find_critical_speed(params)
+    crit = critical_speed.find_critical_speed(params)
     if args.plot is not None:
         _write_campbell(args.plot, params, speeds_kmh, crit)
     if args.json:

@@ -1,8 +1,8 @@
 """``railjax paper``: the published study (Dumitriu 2016, Part II) as a Monte Carlo.
 
-Runs :func:`railjax.paper.run_paper_study`: the reference car on QN1 and QN2 track (200 km/h
-class) at 100 and 200 km/h over many track realisations, the modal analysis at both speeds and
-(unless ``--no-sensitivity``) the one-change-at-a-time sensitivity runs, and writes
+Runs :func:`railjax.studies.paper.study.run_paper_study`: the reference car on QN1 and QN2 track
+(200 km/h class) at 100 and 200 km/h over many track realisations, the modal analysis at both speeds
+and (unless ``--no-sensitivity``) the one-change-at-a-time sensitivity runs, and writes
 ``report.md``, ``report.json``, ``results.nc`` and the figures into ``--out``. By default it
 runs two presets: ``dumitriu2016`` as read (the reference of the whole report) and, beside it,
 ``dumitriu2016-identified`` with its track scenario (same seeds, qualities and speeds, no
@@ -22,7 +22,7 @@ import os
 import sys
 from pathlib import Path
 
-from railjax.cli._common import (
+from railjax.cli.common import (
     CliError,
     add_memory_argument,
     add_vehicle_arguments,
@@ -116,9 +116,10 @@ def checkpoint_dir(out: Path) -> Path:
 def run(args) -> int:
     """Execute ``railjax paper``; returns the exit status."""
     _check_args(args)
-    from railjax.engine import ConfigError
-    from railjax.paper import IDENTIFIED_PRESET, PRESET, StudyConfig, check_study, run_study
-    from railjax.params import ParameterError
+    from railjax.common.errors import ConfigError, ParameterError
+    from railjax.studies.paper.config import StudyConfig, check_study
+    from railjax.studies.paper.scenario import IDENTIFIED_PRESET, PRESET
+    from railjax.studies.paper.study import run_study
 
     small = args.small or os.environ.get("RAILJAX_SMALL") == "1"
     # A car the user chose (a preset or a change) is studied alone; the default studies the
@@ -172,9 +173,10 @@ def _scenario_notice(preset: str) -> str | None:
     """A preset studied alone keeps the standard track: the line saying so, if it has a scenario.
 
     Raises:
-        CliError: the preset's scenario is unusable (:func:`railjax.params.preset_scenario`).
+        CliError: the preset's scenario is unusable (:func:`railjax.model.presets.preset_scenario`).
     """
-    from railjax.params import ParameterError, preset_scenario
+    from railjax.common.errors import ParameterError
+    from railjax.model.presets import preset_scenario
 
     try:
         scenario = preset_scenario(preset)  # the preset loaded already: only its scenario fails

@@ -1,26 +1,26 @@
 """``railjax simulate``: Monte Carlo sweep over track qualities x speeds x seeds.
 
-Runs :func:`railjax.engine.sweep` and prints, per (quality, speed), the median and 5-95 % band
+Runs :func:`railjax.solve.sweep.sweep` and prints, per (quality, speed), the median and 5-95 % band
 over seeds of the max and rms floor lateral accelerations [m/s^2] at the three points, the max
 wheelset displacement per wheelset [mm], the spectral peaks [Hz], and the counts of runs with
 flange contact and of failed (diverged) runs; and the assessment by the standards, computed in
-the time loop at every integration step and constant memory (:mod:`railjax.streaming`, over the
-evaluated stretch): EN 12299 comfort per point
+the time loop at every integration step and constant memory
+(:mod:`railjax.analysis.loop_assessment`, over the evaluated stretch): EN 12299 comfort per point
 (``"comfort"``: simplified lateral N_MV, max of the continuous comfort C_Cy [m/s^2], Sperling
 Wz) and EN 14363 running behaviour (``"safety"``: max over the wheelsets of sum Y_2m [kN] beside
 the Prud'homme limit, max over the wheels of (Y/Q)_2m beside 0.8, the instability rms [kN]
 beside half the Prud'homme limit), each a median and 5-95 % band over the non-diverged seeds.
 A run shorter than one 5 s comfort block has ``null`` N_MV and C_Cy; one shorter than the 100 m
 instability window a ``null`` instability rms; ``"assessment_notes"`` says why. ``--out`` writes
-the whole sweep as netCDF (:func:`railjax.results.sweep_to_dataset`, with the per-member
+the whole sweep as netCDF (:func:`railjax.io.results.sweep_to_dataset`, with the per-member
 assessment), ``--plot`` the figures (with C_Cy(t) and sum Y_2m(x)). ``--no-series`` keeps no time
 series (no spectra, no figures): memory then does not grow with ``--length-m``, for long runs.
 
 ``--checkpoint`` (with ``--out r.nc``) keeps each finished chunk of ``--chunk-size`` members in
-``r.nc.checkpoint/`` (:mod:`railjax.checkpoint`); after a kill, the same command with
+``r.nc.checkpoint/`` (:mod:`railjax.solve.checkpoint`); after a kill, the same command with
 ``--resume`` computes only the missing chunks, and ``r.nc`` is bitwise that of an uninterrupted
 run. SIGINT/SIGTERM end the command with status 130/143 and no half-written file
-(:mod:`railjax.cli._signals`).
+(:mod:`railjax.cli.signals`).
 
 ``--sigma-mm S ...`` runs explicit D1-band standard deviations [mm] instead of the
 ``--quality`` levels; the runs are labelled ``sigma=Smm`` (never a level's name).
@@ -33,7 +33,7 @@ comfort map.
 
 ``--distributed`` (with ``--coordinator``, ``--num-processes``, ``--process-id``, or their
 environment variables, or a scheduler JAX recognises) runs the one sweep over several processes
-or hosts (:mod:`railjax.distributed`): process 0 prints and writes, the others only compute.
+or hosts (:mod:`railjax.solve.distributed`): process 0 prints and writes, the others only compute.
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ import math
 import sys
 from pathlib import Path
 
-from railjax.cli._common import (
+from railjax.cli.common import (
     CliError,
     add_distributed_arguments,
     add_memory_argument,
@@ -56,10 +56,10 @@ from railjax.cli._common import (
     vary_grid,
     vehicle_params,
 )
-from railjax.errors import ConfigError
-from railjax.safeio import critical
-from railjax.units import SPEED_MAX_KMH, SPEED_MIN_KMH
-from railjax.validate import check_seeds
+from railjax.common.checks import check_seeds
+from railjax.common.errors import ConfigError
+from railjax.common.safeio import critical
+from railjax.common.units import SPEED_MAX_KMH, SPEED_MIN_KMH
 
 _QUALITIES = ("QN1", "QN2")
 
@@ -194,7 +194,7 @@ def _check_args(args) -> None:
             )
     if args.plot is not None and args.no_series:
         raise CliError("--plot needs the time series: drop --no-series")
-    from railjax.distributed import is_main
+    from railjax.solve.distributed import is_main
 
     if is_main():  # the one process that writes (other hosts may not see its paths)
         check_output_file("--out", args.out)
@@ -202,11 +202,12 @@ def _check_args(args) -> None:
 
 
 def _check_resources(plan, n_members: int, chunk_size: int | None) -> None:
-    """The guard of :func:`railjax.engine.sweep` with its defaults, before anything is logged."""
+    """The guard of :func:`~railjax.solve.sweep.sweep` with its defaults, before any log line."""
     import jax
 
-    from railjax.engine import TrackSpec, default_chunk_size
-    from railjax.resources import check_run
+    from railjax.common.resources import check_run
+    from railjax.model.trackspec import TrackSpec
+    from railjax.solve.chunking import default_chunk_size
 
     dx_m = TrackSpec().dx_m
     if chunk_size is None:
@@ -217,7 +218,7 @@ def _check_resources(plan, n_members: int, chunk_size: int | None) -> None:
 
 
 def _processes() -> str:
-    from railjax.distributed import process_count
+    from railjax.solve.distributed import process_count
 
     n = process_count()
     return f", shared by {n} processes" if n > 1 else ""
@@ -273,12 +274,13 @@ def _print_assessment(r: dict) -> None:
 def run(args) -> int:
     """Execute ``railjax simulate``; returns the exit status."""
     _check_args(args)
-    from railjax.distributed import is_main
-    from railjax.engine import RunConfig, make_plan, sweep
-    from railjax.params import ParameterError
-    from railjax.plan import check_spectrum_length
-    from railjax.results import save_dataset, summarise, sweep_to_dataset
-    from railjax.track import TrackError, quality_sigma
+    from railjax.common.errors import ParameterError
+    from railjax.io.results import save_dataset, sweep_to_dataset
+    from railjax.io.summary import summarise
+    from railjax.model.spectrum import TrackError, quality_sigma
+    from railjax.solve.distributed import is_main
+    from railjax.solve.plan import RunConfig, check_spectrum_length, make_plan
+    from railjax.solve.sweep import sweep
 
     # An explicit sigma is run and labelled as such (sigma=2mm), never as a quality level.
     sigmas_m = None if args.sigma_mm is None else [s * 1e-3 for s in args.sigma_mm]
@@ -300,7 +302,7 @@ def run(args) -> int:
         vary = vary_grid(args)
         sets, cars = "", [params]
         if vary is not None:
-            from railjax.vary import parameter_design, parameter_sets
+            from railjax.model.vary import parameter_design, parameter_sets
 
             cars = parameter_sets(params, parameter_design(vary))
             sets = f"{len(cars)} parameter sets x "
@@ -344,14 +346,14 @@ def run(args) -> int:
     if not is_main():  # process 0 of a distributed run reports and writes, once
         return 0
 
-    from railjax.assessment import assess_sweep
-    from railjax.checkpoint import remove_checkpoint
+    from railjax.solve.checkpoint import remove_checkpoint
+    from railjax.studies.sweep_assessment import assess_sweep
 
     assessment = assess_sweep(result, params)
     summary = summarise(result, assessment=assessment)
     # Figures first: a figure that fails leaves no results file behind.
     if args.plot is not None:
-        from railjax.plotting import plot_sweep
+        from railjax.io.plotting import plot_sweep
 
         try:
             paths = plot_sweep(result, args.plot, params=params)

@@ -6,7 +6,7 @@ import argparse
 import math
 from pathlib import Path
 
-from railjax.cli._common import (
+from railjax.cli.common import (
     CliError,
     add_memory_argument,
     check_output_file,
@@ -14,15 +14,15 @@ from railjax.cli._common import (
     print_json,
     save_figure,
 )
-from railjax.errors import ConfigError
-from railjax.validate import check_seeds
+from railjax.common.checks import check_seeds
+from railjax.common.errors import ConfigError
 
 _OUT_SUFFIXES = (".csv", ".npz")
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Register the ``track`` sub-command."""
-    from railjax.track import QUALITIES
+    from railjax.model.spectrum import QUALITIES
 
     p = subparsers.add_parser(
         "track",
@@ -100,7 +100,7 @@ def _check_args(args) -> None:
 
 
 def _sigma_label(sigma_mm: float) -> str:
-    """The label of an explicit sigma, as :func:`railjax.engine.sweep` writes it: ``sigma=2mm``."""
+    """The label of an explicit sigma, as :func:`~railjax.solve.sweep.sweep` writes it."""
     return f"sigma={sigma_mm:g}mm"
 
 
@@ -111,8 +111,10 @@ def _make_track(args):
     """
     import jax
 
-    from railjax import resources, track_io
-    from railjax import track as T
+    from railjax.common import resources
+    from railjax.io import track_files as track_io
+    from railjax.model import spectrum as spectrum_mod
+    from railjax.model import track as track_mod
 
     try:
         if args.from_csv is not None:
@@ -124,15 +126,15 @@ def _make_track(args):
                 sigma, quality = args.sigma_mm * 1e-3, _sigma_label(args.sigma_mm)
             else:
                 quality = args.quality or "QN2"
-                sigma = T.quality_sigma(quality, args.vmax_kmh)
+                sigma = spectrum_mod.quality_sigma(quality, args.vmax_kmh)
             taper = 20.0 if args.taper_m is None else args.taper_m
-            T.validate_track_config(length_m=args.length_m, dx_m=args.dx_m, taper_m=taper)
+            track_mod.validate_track_config(length_m=args.length_m, dx_m=args.dx_m, taper_m=taper)
             # The synthesis and this command's band-pass and figure, before any array.
             resources.check(
                 resources.track_estimate(args.length_m, args.dx_m, what="track", analysis=True),
                 "use a shorter --length-m or a coarser --dx-m",
             )
-            tr = T.sample_alignment(
+            tr = track_mod.sample_alignment(
                 jax.random.key(args.seed),
                 sigma,
                 length_m=args.length_m,
@@ -141,14 +143,14 @@ def _make_track(args):
                 gaussian=args.gaussian,
             )
             seed = args.seed
-    except (T.TrackError, ConfigError) as exc:
+    except (spectrum_mod.TrackError, ConfigError) as exc:
         raise CliError(str(exc)) from None
     return tr, sigma, quality, seed
 
 
 def _write_track(path: Path, tr) -> None:
-    from railjax.track import TrackError
-    from railjax.track_io import save_alignment
+    from railjax.io.track_files import save_alignment
+    from railjax.model.spectrum import TrackError
 
     try:
         save_alignment(path, tr)
@@ -160,13 +162,13 @@ def _write_track(path: Path, tr) -> None:
 
 
 def _write_plot(path: Path, tr, sigma_m: float) -> None:
-    """The two-panel figure of the alignment (see :func:`railjax.plotting.plot_alignment`)."""
+    """The two-panel figure of the alignment (see :func:`railjax.io.plotting.plot_alignment`)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from railjax.plotting import plot_alignment
+    from railjax.io.plotting import plot_alignment
 
     fig, axes = plt.subplots(2, 1, figsize=(8, 7), layout="constrained")
     plot_alignment(tr, sigma_m=sigma_m, axes=axes)
@@ -178,11 +180,11 @@ def run(args) -> int:
     _check_args(args)
     import numpy as np
 
-    from railjax import track as T
+    from railjax.model import track as track_mod
 
     tr, sigma, quality, seed = _make_track(args)
     dx = float(np.asarray(tr.dx))
-    d1 = np.asarray(T.band_pass(tr.stationary_values(), dx))
+    d1 = np.asarray(track_mod.band_pass(tr.stationary_values(), dx))
     sigma_d1_mm = float(np.std(d1)) * 1e3
     max_abs_d1_mm = float(np.max(np.abs(d1))) * 1e3
     length_m = float(np.asarray(tr.length_m))

@@ -1,11 +1,11 @@
 """``railjax tune``: tune suspension parameters by gradient descent on a Monte Carlo ride objective.
 
-Runs :func:`railjax.tune.tune` on :func:`railjax.tune.tuning_problem`: training seeds for the
-gradient, separate held-out seeds for early stopping and for the reported improvement, the linear
-critical speed kept above ``--min-critical-kmh`` by a smooth penalty. ``--out`` writes the tuned
-car as a preset file that ``--preset`` of every command reads; ``--plot`` the objectives and the
-parameters against the step. ``--json`` prints ``{"initial", "final", "history",
-"gradient_check_rel_err", "settings", ...}`` (:meth:`railjax.tune.TuneResult.to_dict`).
+Runs :func:`railjax.studies.tune.tune` on :func:`railjax.studies.tune.tuning_problem`: training
+seeds for the gradient, separate held-out seeds for early stopping and for the reported improvement,
+the linear critical speed kept above ``--min-critical-kmh`` by a smooth penalty. ``--out`` writes
+the tuned car as a preset file that ``--preset`` of every command reads; ``--plot`` the objectives
+and the parameters against the step. ``--json`` prints ``{"initial", "final", "history",
+"gradient_check_rel_err", "settings", ...}`` (:meth:`railjax.studies.tune.TuneResult.to_dict`).
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import math
 import sys
 from pathlib import Path
 
-from railjax.cli._common import (
+from railjax.cli.common import (
     CliError,
     add_memory_argument,
     add_vehicle_arguments,
@@ -25,7 +25,7 @@ from railjax.cli._common import (
     save_figure,
     vehicle_params,
 )
-from railjax.units import SPEED_MAX_KMH, SPEED_MIN_KMH
+from railjax.common.units import SPEED_MAX_KMH, SPEED_MIN_KMH
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -140,7 +140,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
-def _bounds(items: list[str]) -> dict[str, tuple[float, float]]:
+def parse_bounds(items: list[str]) -> dict[str, tuple[float, float]]:
+    """``--bounds NAME=LO:HI`` items as ``{name: (lo, hi)}`` [SI]; a name given twice is refused."""
     out: dict[str, tuple[float, float]] = {}
     for item in items:
         name, sep, rng = item.partition("=")
@@ -180,13 +181,12 @@ def _check_paths(args) -> None:
 
 def run(args) -> int:
     """Execute ``railjax tune``; returns the exit status."""
-    from railjax.errors import ConfigError
-    from railjax.optimize import make_optimizer
-    from railjax.options import ModelOptions
-    from railjax.params import ParameterError
-    from railjax.track import TrackError
-    from railjax.tune import check_tune, tune, tuning_problem
-    from railjax.validate import check_seeds
+    from railjax.common.checks import check_seeds
+    from railjax.common.errors import ConfigError, ParameterError
+    from railjax.model.options import ModelOptions
+    from railjax.model.spectrum import TrackError
+    from railjax.studies.optimize import make_optimizer
+    from railjax.studies.tune import check_tune, tune, tuning_problem
 
     _check_paths(args)
     for name, n in (("--steps", args.steps), ("--patience", args.patience)):
@@ -212,7 +212,7 @@ def run(args) -> int:
         problem = tuning_problem(
             params,
             args.params,
-            bounds=_bounds(args.bounds),
+            bounds=parse_bounds(args.bounds),
             speeds_kmh=args.speed_kmh,
             quality=args.quality,
             vmax_kmh=args.vmax_kmh,
@@ -251,7 +251,7 @@ def run(args) -> int:
         log(f"gradient check: max relative error {result.gradient_check['rel_err']:.2e}")
     # The figure first: one that fails leaves no preset file behind.
     if args.plot is not None:
-        from railjax.plotting import plot_tuning
+        from railjax.io.study_plots import plot_tuning
 
         save_figure(plot_tuning(result.to_dict()), args.plot)
     if args.out is not None:
@@ -268,7 +268,7 @@ def run(args) -> int:
 
 
 def _print_report(result) -> None:
-    from railjax.params import UNITS
+    from railjax.model.params import UNITS
 
     for key in ("initial", "final"):
         r = result.to_dict()[key]

@@ -1,0 +1,243 @@
+"""Shared pieces of the command line: one-line errors with exit status 2, JSON on stdout."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+from pathlib import Path
+from typing import Any, NoReturn
+
+
+class CliError(Exception):
+    """Raised by a command for bad input; reported as one line, exit status 2."""
+
+
+def emit_error(message: str) -> int:
+    """Print ``railjax: error: message`` (one line) to stderr and return 2."""
+    print(f"railjax: error: {' '.join(str(message).split())}", file=sys.stderr)
+    return 2
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse that reports errors on one line (no usage dump) and exits with status 2."""
+
+    def error(self, message: str) -> NoReturn:  # noqa: D102
+        sys.exit(emit_error(f"{self.prog}: {message}"))
+
+
+def print_json(obj: Any) -> None:
+    """Print exactly one strict JSON object on stdout (NaN/inf as null; see ``jsonio``)."""
+    from railjax.common.jsonio import dumps
+    from railjax.common.safeio import critical
+
+    text = dumps(obj) + "\n"
+    with critical():  # a signal now ends the process after the whole object, not inside it
+        sys.stdout.write(text)
+        sys.stdout.flush()
+
+
+def log(message: str) -> None:
+    """A progress or log line, always on stderr."""
+    print(message, file=sys.stderr, flush=True)
+
+
+def parameter_epilog() -> str:
+    """Every parameter name with its SI unit, for the help of the commands that take them."""
+    from railjax.model.params import UNITS
+
+    names = ", ".join(f"{n} [{u}]" for n, u in UNITS.items())
+    return f"parameters (for --set, --vary, --params), SI units: {names}"
+
+
+def add_vehicle_arguments(
+    parser: argparse.ArgumentParser, *, preset_default: str | None = "dumitriu2016",
+    preset_help: str | None = None,
+) -> None:  # fmt: skip
+    """``--preset NAME`` and repeatable ``--set NAME=VALUE`` (SI), shared by the commands.
+
+    Also ends the command's help with the list of parameter names and units, which the
+    unknown-name messages point to. ``preset_default=None`` lets a command tell whether a
+    preset was named (it then resolves the default itself; ``preset_help`` says what it does).
+    """
+    parser.add_argument(
+        "--preset",
+        default=preset_default,
+        metavar="NAME|FILE.json",
+        help=preset_help
+        or "parameter preset: a shipped name or a JSON file written by --out of railjax tune "
+        "or railjax.save_preset (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="override a parameter, SI units (repeatable; names and units below), e.g. "
+        "--set c_yc=20e3 (default: the preset's values)",
+    )
+    parser.epilog = parameter_epilog()
+
+
+def vehicle_params(args: argparse.Namespace):
+    """The vehicle parameters of ``--preset``/``--set`` (bad input: CliError)."""
+    from railjax.common.errors import ParameterError
+    from railjax.model.params import parse_assignments
+    from railjax.model.presets import load_preset
+
+    try:
+        return load_preset(args.preset, **parse_assignments(args.set))
+    except ParameterError as exc:
+        raise CliError(str(exc)) from None
+
+
+def save_figure(fig, path) -> None:
+    """Write a matplotlib figure (bad location: CliError) and close it; log the path."""
+    import matplotlib.pyplot as plt
+
+    from railjax.common.safeio import write_figure
+
+    try:
+        path = write_figure(fig, path, dpi=120)
+    except OSError as exc:
+        raise CliError(f"cannot write {path}: {exc.strerror or exc}") from None
+    finally:
+        plt.close(fig)
+    log(f"wrote {path}")
+
+
+def add_vary_argument(parser: argparse.ArgumentParser) -> None:
+    """Repeatable ``--vary NAME=LO:HI:N`` / ``--vary NAME=V1,V2,...`` (SI): a parameter grid."""
+    parser.add_argument(
+        "--vary",
+        action="append",
+        default=[],
+        metavar="NAME=LO:HI:N|V1,V2,...",
+        help="vary a parameter over N values from LO to HI or the values listed, SI units "
+        "(repeatable: the full grid of all --vary), e.g. --vary conicity=0.05:0.4:8 "
+        "(default: the one parameter set of --preset/--set)",
+    )
+
+
+def vary_grid(args: argparse.Namespace) -> dict | None:
+    """The ``{name: values}`` grid of the ``--vary`` options, or ``None`` (bad input: CliError)."""
+    from railjax.common.errors import ConfigError
+    from railjax.model.vary import parse_vary
+
+    grid: dict = {}
+    try:
+        for text in args.vary:
+            name, values = parse_vary(text)
+            if name in grid:
+                raise ConfigError(f"--vary {name} given twice")
+            grid[name] = values
+    except ConfigError as exc:
+        raise CliError(str(exc)) from None
+    return grid or None
+
+
+def _memory_gb(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of GB, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive number of GB, got {text!r}")
+    return value
+
+
+def add_memory_argument(parser: argparse.ArgumentParser) -> None:
+    """``--max-memory-gb GB``: the memory limit of the resource guard (``common.resources``)."""
+    from railjax.common.resources import DEFAULT_MEMORY_FRACTION, physical_memory_bytes
+
+    phys = physical_memory_bytes()
+    mem = f" of this machine's {phys / 1e9:.3g} GB" if phys else ""
+    parser.add_argument(
+        "--max-memory-gb",
+        type=_memory_gb,
+        default=None,
+        metavar="GB",
+        help="refuse, before it starts, a job whose estimated memory exceeds this [GB = 1e9 B] "
+        f"(default: {DEFAULT_MEMORY_FRACTION:g}{mem})",
+    )
+
+
+def _writable_dir(d: Path) -> bool:
+    d = d if str(d) else Path(".")
+    return d.is_dir() and os.access(d, os.W_OK | os.X_OK)
+
+
+def check_output_file(option: str, path: Path | None) -> None:
+    """Refuse (CliError), before any work, a file ``path`` that cannot be written."""
+    if path is None:
+        return
+    if path.is_dir():
+        raise CliError(f"cannot write {option} {path}: it is a directory")
+    if not _writable_dir(path.parent):
+        raise CliError(f"cannot write {option} {path}: directory missing or not writable")
+    if path.exists() and not os.access(path, os.W_OK):
+        raise CliError(f"cannot write {option} {path}: file not writable")
+
+
+def check_output_dir(option: str, path: Path | None) -> None:
+    """Refuse (CliError) a directory ``path`` that neither is nor can be made writable.
+
+    A missing directory is made later (with its parents): its nearest existing ancestor must
+    be a writable directory.
+    """
+    if path is None:
+        return
+    if path.exists() and not path.is_dir():
+        raise CliError(f"{option} must be a directory, {path} is a file")
+    parent = path
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent if str(parent.parent) else Path(".")
+    if not _writable_dir(parent):
+        raise CliError(f"cannot write in {option} {path}: {parent} is not a writable directory")
+
+
+def add_distributed_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--distributed`` and the three settings of a run over processes or hosts."""
+    g = parser.add_argument_group(
+        "distributed run",
+        "one sweep over several processes or hosts on JAX's runtime: start the same command in "
+        "every process; each runs its share of the members (whole chunks of --chunk-size), "
+        "process 0 prints and writes the result, the others print nothing and exit 0. Unset "
+        "settings come "
+        "from JAX_COORDINATOR_ADDRESS, JAX_NUM_PROCESSES, JAX_PROCESS_ID or the scheduler "
+        "(SLURM, Open MPI)",
+    )
+    g.add_argument(
+        "--distributed", action="store_true",
+        help="join a distributed run (default: this process alone)",
+    )  # fmt: skip
+    g.add_argument(
+        "--coordinator", default=None, metavar="HOST:PORT",
+        help="process 0's host and a free port, the same in every process "
+        "(default: $JAX_COORDINATOR_ADDRESS or the scheduler's)",
+    )  # fmt: skip
+    g.add_argument(
+        "--num-processes", type=int, default=None, metavar="N",
+        help="processes in the run (default: $JAX_NUM_PROCESSES or the scheduler's)",
+    )  # fmt: skip
+    g.add_argument(
+        "--process-id", type=int, default=None, metavar="I",
+        help="this process, 0 .. N-1 (default: $JAX_PROCESS_ID or the scheduler's)",
+    )  # fmt: skip
+
+
+def cluster_spec(args: argparse.Namespace):
+    """The :class:`railjax.solve.distributed.ClusterSpec` of ``--distributed``, or ``None``."""
+    given = {
+        "coordinator_address": getattr(args, "coordinator", None),
+        "num_processes": getattr(args, "num_processes", None),
+        "process_id": getattr(args, "process_id", None),
+    }
+    if not getattr(args, "distributed", False):
+        if any(v is not None for v in given.values()):
+            raise CliError("--coordinator, --num-processes and --process-id need --distributed")
+        return None
+    from railjax.solve.distributed import ClusterSpec
+
+    return ClusterSpec(**given)

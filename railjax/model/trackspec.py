@@ -1,0 +1,60 @@
+"""How a run synthesises its track: the settings of the alignment synthesis, as a static value."""
+
+from __future__ import annotations
+
+import dataclasses
+
+from railjax.common.errors import ConfigError
+
+
+@dataclasses.dataclass(frozen=True)
+class TrackSpec:
+    """How the tracks of a sweep are synthesised from seeds (static; see ``sample_alignment``).
+
+    The length is not part of the spec: it follows from the run (:attr:`RunPlan.track_length_m`).
+
+    Attributes:
+        dx_m: grid step [m].
+        taper_m: raised-cosine lead-in taper [m] (must lie inside the run's lead-in).
+        lambda_min_m: shortest synthesised wavelength [m].
+        lambda_max_m: longest synthesised wavelength [m] (the D1 scaling holds for any band
+            that covers part of 3-25 m).
+        gaussian: Gaussian coefficients instead of deterministic amplitudes with random phases.
+    """
+
+    dx_m: float = 0.25
+    taper_m: float = 20.0
+    lambda_min_m: float = 1.0
+    lambda_max_m: float = 120.0
+    gaussian: bool = False
+
+    def validate(self, length_m: float, lead_in_m: float) -> None:
+        """Raise :class:`railjax.model.spectrum.TrackError`/:class:`ConfigError` for a bad spec."""
+        from railjax.model.track import validate_track_config
+
+        if self.taper_m > lead_in_m:
+            raise ConfigError(
+                f"taper_m = {self.taper_m:g} m must lie inside lead_in_m = {lead_in_m:g} m"
+            )
+        validate_track_config(
+            length_m=length_m,
+            dx_m=self.dx_m,
+            taper_m=self.taper_m,
+            lambda_min_m=self.lambda_min_m,
+            lambda_max_m=self.lambda_max_m,
+        )
+
+    def sample(self, key, sigma_m, length_m: float):
+        """One realisation ``length_m`` [m] long (static), D1-band sigma ``sigma_m`` [m]."""
+        from railjax.model.track import sample_alignment
+
+        return sample_alignment(
+            key,
+            sigma_m,
+            length_m=length_m,
+            dx_m=self.dx_m,
+            taper_m=self.taper_m,
+            lambda_min_m=self.lambda_min_m,
+            lambda_max_m=self.lambda_max_m,
+            gaussian=self.gaussian,
+        )

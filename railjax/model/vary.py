@@ -1,0 +1,228 @@
+"""Parameter designs: which parameter sets a sweep or a modal analysis runs, batched as pytrees.
+
+Two forms, both given as ``vary=`` to :func:`railjax.solve.sweep.sweep` and
+:func:`railjax.analysis.critical_speed.critical_speed_map`:
+
+* a **grid**, ``{"c_yc": [10e3, 15e3, 20e3], "conicity": [0.1, 0.2]}``: every combination, one
+  result dimension per parameter (named after it, in the order given);
+* a **list** of sets for designed experiments (Latin hypercubes, hand-picked cases),
+  ``[{"c_yc": 10e3, "conicity": 0.1}, {"c_yc": 20e3, "conicity": 0.3}]``: every set names the same
+  parameters; one result dimension ``set``, with each parameter as a coordinate along it.
+
+Values are SI (the units of :data:`railjax.model.params.UNITS`). Parameters are pytree leaves, so
+the sets are one :class:`railjax.model.params.VehicleParams` with a leading ``(n_sets,)`` axis
+(:func:`stack_sets`), batched like seeds: any values of the same shapes run through one
+compiled program.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+from collections.abc import Mapping, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from railjax.common.errors import ConfigError
+from railjax.model.params import (
+    UNITS,
+    VehicleParams,
+    parameter_names,
+    unknown_parameters_message,
+    validate_params,
+    with_values,
+)
+
+SET_DIM = "set"
+"""Result dimension of a list design."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ParameterDesign:
+    """The parameter sets of a design (host-side, concrete).
+
+    Attributes:
+        names: varied parameter names.
+        values: (n_sets, n_names) values [SI], row-major over the grid.
+        shape: result shape of the sets: one entry per parameter for a grid, ``(n_sets,)``
+            for a list.
+        dims: result dimension names: the parameter names (grid) or ``("set",)`` (list).
+        axes: for a grid, each parameter's values along its dimension; for a list, each
+            parameter's value per set.
+    """
+
+    names: tuple[str, ...]
+    values: np.ndarray
+    shape: tuple[int, ...]
+    dims: tuple[str, ...]
+    axes: dict[str, np.ndarray]
+
+    @property
+    def n_sets(self) -> int:
+        """Number of parameter sets."""
+        return int(self.values.shape[0])
+
+    @property
+    def is_grid(self) -> bool:
+        """A full grid (one dimension per parameter) rather than a list of sets."""
+        return self.dims != (SET_DIM,)
+
+    def set_values(self, i: int) -> dict[str, float]:
+        """``{name: value}`` of set ``i``."""
+        return {n: float(v) for n, v in zip(self.names, self.values[i], strict=True)}
+
+    def settings(self) -> dict:
+        """The design as plain values for results files and JSON."""
+        return {
+            "kind": "grid" if self.is_grid else "list",
+            "dims": list(self.dims),
+            "values": {n: self.axes[n].tolist() for n in self.names},
+            "units": {n: UNITS[n] for n in self.names},
+        }
+
+
+def _check_name(name) -> str:
+    if not isinstance(name, str) or name not in parameter_names():
+        raise ConfigError(unknown_parameters_message([name], " in vary"))
+    return name
+
+
+def _check_values(name: str, values) -> np.ndarray:
+    if isinstance(values, str):
+        raise ConfigError(f"vary {name}: values must be numbers [{UNITS[name]}], got {values!r}")
+    try:
+        v = np.atleast_1d(np.asarray(values, dtype=float))
+    except (TypeError, ValueError):
+        raise ConfigError(f"vary {name}: values must be numbers [{UNITS[name]}]") from None
+    if v.ndim != 1 or v.size == 0:
+        raise ConfigError(f"vary {name}: give a non-empty 1-D sequence of values")
+    if not np.all(np.isfinite(v)):
+        raise ConfigError(f"vary {name}: values must be finite [{UNITS[name]}]")
+    return v
+
+
+def parameter_design(vary) -> ParameterDesign:
+    """The :class:`ParameterDesign` of a ``vary=`` argument (a grid mapping or a list of sets).
+
+    Raises:
+        ConfigError: unknown names, empty or non-finite values, list sets naming different
+            parameters.
+
+    Example:
+        >>> d = parameter_design({"c_yc": [10e3, 20e3], "conicity": [0.1, 0.2, 0.3]})
+        >>> d.shape, d.dims, d.n_sets
+        ((2, 3), ('c_yc', 'conicity'), 6)
+        >>> d.set_values(1)
+        {'c_yc': 10000.0, 'conicity': 0.2}
+    """
+    if isinstance(vary, Mapping):
+        if not vary:
+            raise ConfigError("vary needs at least one parameter")
+        names = tuple(_check_name(n) for n in vary)
+        axes = {n: _check_values(n, vary[n]) for n in names}
+        values = np.array(list(itertools.product(*(axes[n] for n in names))), dtype=float)
+        shape = tuple(axes[n].size for n in names)
+        return ParameterDesign(names, values, shape, names, axes)
+    if isinstance(vary, Sequence) and not isinstance(vary, str):
+        if not vary or not all(isinstance(s, Mapping) and s for s in vary):
+            raise ConfigError("a vary list needs at least one set, each a {name: value} mapping")
+        names = tuple(_check_name(n) for n in vary[0])
+        for i, s in enumerate(vary):
+            if set(s) != set(names):
+                raise ConfigError(
+                    f"vary set {i} names {sorted(s)}; every set must name {sorted(names)}"
+                )
+        values = np.stack([_check_values(n, [s[n] for s in vary]) for n in names], axis=1)
+        axes = {n: values[:, j] for j, n in enumerate(names)}
+        return ParameterDesign(names, values, (len(vary),), (SET_DIM,), axes)
+    raise ConfigError(
+        "vary must be a {name: values} mapping (grid) or a list of {name: value} sets"
+    )
+
+
+def parameter_sets(params: VehicleParams, design: ParameterDesign) -> list[VehicleParams]:
+    """Each set of the design as concrete, validated parameters (bad values name the set)."""
+    out = []
+    for i in range(design.n_sets):
+        values = design.set_values(i)
+        try:
+            out.append(validate_params(with_values(params, **values)))
+        except ValueError as exc:
+            raise type(exc)(f"vary set {values}: {exc}") from None
+    return out
+
+
+def stack_sets(sets: Sequence[VehicleParams]) -> VehicleParams:
+    """One :class:`VehicleParams` whose every leaf has a leading ``(n_sets,)`` axis."""
+    return jax.tree_util.tree_map(lambda *a: jnp.stack(a), *sets)
+
+
+def parse_vary(text: str) -> tuple[str, np.ndarray]:
+    """Parse a CLI ``NAME=LO:HI:N`` (N values, linearly spaced) or ``NAME=V1,V2,...`` (SI).
+
+    Raises:
+        ConfigError: a one-line reason.
+
+    Example:
+        >>> name, values = parse_vary("c_yc=5e3:40e3:8")
+        >>> name, values.size, float(values[-1])
+        ('c_yc', 8, 40000.0)
+    """
+    if "=" not in text:
+        raise ConfigError(f"--vary expects NAME=LO:HI:N or NAME=V1,V2,..., got {text!r}")
+    name, spec = (s.strip() for s in text.split("=", 1))
+    _check_name(name)
+    try:
+        if ":" in spec:
+            parts = spec.split(":")
+            if len(parts) != 3:
+                raise ValueError
+            lo, hi, n = float(parts[0]), float(parts[1]), int(parts[2])
+            if n < 1 or not (math.isfinite(lo) and math.isfinite(hi)):
+                raise ValueError
+            values = np.linspace(lo, hi, n)
+        else:
+            values = np.array([float(v) for v in spec.split(",")])
+    except ValueError:
+        raise ConfigError(
+            f"--vary {name}: {spec!r} is not LO:HI:N (N >= 1) or V1,V2,... [{UNITS[name]}]"
+        ) from None
+    return name, _check_values(name, values)
+
+
+def value_key(value: float) -> str:
+    """JSON key of a value: its shortest round-trip decimal, e.g. ``"25000"``, ``"0.1"``."""
+    return np.format_float_positional(float(value), trim="-")
+
+
+def nest_by_design(design: ParameterDesign, leaves: Sequence[dict]):
+    """Per-set dicts (row-major) in the JSON form of a design.
+
+    A grid nests one level per varied parameter, ``{name: {value key: ...}}`` in the order of
+    the design, down to the set's dict; a list of sets gives a list of the dicts, each with its
+    parameter values added.
+
+    Example:
+        >>> d = parameter_design({"c_yc": [1e4, 2e4], "mu": [0.3]})
+        >>> nest_by_design(d, [{"k": 0}, {"k": 1}])
+        {'c_yc': {'10000': {'mu': {'0.3': {'k': 0}}}, '20000': {'mu': {'0.3': {'k': 1}}}}}
+    """
+    if not design.is_grid:
+        return [{**design.set_values(i), **leaf} for i, leaf in enumerate(leaves)]
+
+    def level(depth: int, offset: int, stride: int):
+        if depth == len(design.names):
+            return leaves[offset]
+        name = design.names[depth]
+        stride //= design.shape[depth]
+        return {
+            name: {
+                value_key(v): level(depth + 1, offset + i * stride, stride)
+                for i, v in enumerate(design.axes[name])
+            }
+        }
+
+    return level(0, 0, design.n_sets)

@@ -1,0 +1,140 @@
+"""The tuning objective: named ride terms over Monte Carlo members, stability and flange penalties.
+
+A member that diverged contributes :data:`DIVERGED_PENALTY` in place of its terms with zero gradient
+(:func:`drop_nonfinite_cotangent` keeps its NaNs out of reverse mode). See
+:mod:`railjax.studies.tune` for the terms and their units.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+
+import jax
+import jax.numpy as jnp
+
+from railjax.analysis.modes import non_neutral_real_parts
+from railjax.common.errors import ConfigError
+from railjax.common.units import check_speeds_kmh
+from railjax.model import linearise
+from railjax.solve.integrate import POINTS
+
+__all__ = [
+    "DIVERGED_PENALTY",
+    "OBJECTIVE_TERMS",
+    "Objective",
+]
+
+
+OBJECTIVE_TERMS = {
+    "rms_worst": "rms floor lateral acceleration at the worst point [m/s^2]",
+    "rms_points": "weighted sum of the rms floor lateral accelerations of the 3 points [m/s^2]",
+    "nmv_worst": "EN 12299 simplified mean comfort N_MV (lateral term) at the worst point [1]",
+}
+"""Objective terms by name (each a mean over seeds and speeds)."""
+
+DIVERGED_PENALTY = 10.0
+"""Objective value [m/s^2] a diverged member contributes instead of its terms (zero gradient)."""
+
+
+# --- the objective ------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class Objective:
+    """What is minimised (static; see the module docstring for the formulas).
+
+    Attributes:
+        terms: ``{term name: weight}`` over :data:`OBJECTIVE_TERMS` (or a name; kept as a tuple
+            of ``(name, weight)`` pairs).
+        point_weights: weights of centre, front, rear for ``"rms_points"``.
+        min_critical_kmh: the linear critical speed must stay above this [km/h]; ``None``: no
+            stability penalty.
+        critical_weight: weight of the stability penalty [m/s^2].
+        critical_scale: temperature of the soft maximum and of the softplus [1/s].
+        flange_weight: weight of the flange penalty [m/s^2] (0: off).
+        flange_fraction: the flange penalty starts near this fraction of the half clearance.
+        flange_scale_m: width of the flange penalty's softplus [m].
+        diverged_penalty: value of a diverged member [m/s^2].
+    """
+
+    terms: Mapping[str, float] | tuple = (("rms_worst", 1.0),)
+    point_weights: tuple[float, float, float] = (1 / 3, 1 / 3, 1 / 3)
+    min_critical_kmh: float | None = None
+    critical_weight: float = 1.0
+    critical_scale: float = 0.02
+    flange_weight: float = 0.0
+    flange_fraction: float = 0.9
+    flange_scale_m: float = 2.5e-4
+    diverged_penalty: float = DIVERGED_PENALTY
+
+    def __post_init__(self):
+        terms = self.terms
+        if isinstance(terms, str):
+            terms = {terms: 1.0}
+        terms = dict(terms)  # from a mapping or from (name, weight) pairs
+        unknown = sorted(set(terms) - set(OBJECTIVE_TERMS))
+        if not terms or unknown:
+            raise ConfigError(
+                f"unknown objective {', '.join(unknown) or '(none)'}; "
+                f"objectives: {', '.join(OBJECTIVE_TERMS)}"
+            )
+        for name, w in terms.items():
+            if not (math.isfinite(float(w)) and float(w) >= 0):
+                raise ConfigError(f"objective weight of {name} must be >= 0, got {w!r}")
+        # A tuple of (name, weight) pairs: hashable, so the objective is part of a compile key.
+        object.__setattr__(self, "terms", tuple((k, float(v)) for k, v in terms.items()))
+        pw = tuple(float(w) for w in self.point_weights)
+        if len(pw) != len(POINTS) or any(not (math.isfinite(w) and w >= 0) for w in pw):
+            raise ConfigError(f"point_weights must be 3 non-negative numbers, got {pw}")
+        object.__setattr__(self, "point_weights", pw)
+        if self.min_critical_kmh is not None:
+            check_speeds_kmh([self.min_critical_kmh], name="min_critical_kmh")
+        for name in ("critical_weight", "flange_weight", "diverged_penalty"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise ConfigError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+        for name in ("critical_scale", "flange_fraction", "flange_scale_m"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                raise ConfigError(f"{name} must be > 0, got {getattr(self, name)!r}")
+
+    def settings(self) -> dict:
+        """Plain values for reports."""
+        return dataclasses.asdict(self) | {"terms": dict(self.terms)}
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The names of the terms."""
+        return tuple(k for k, _ in self.terms)
+
+
+@jax.custom_vjp
+def drop_nonfinite_cotangent(x):
+    """Identity whose reverse pass replaces non-finite cotangents by zero.
+
+    Applied to each member's copy of the parameters: a diverged member's objective has zero
+    cotangent, but back-propagating it through the member's NaN states gives ``0 * nan = nan``,
+    which the sum over members would spread to every parameter.
+    """
+    return x
+
+
+def _drop_fwd(x):
+    return x, None
+
+
+def _drop_bwd(_, g):
+    return (jax.tree_util.tree_map(lambda a: jnp.where(jnp.isfinite(a), a, 0.0), g),)
+
+
+drop_nonfinite_cotangent.defvjp(_drop_fwd, _drop_bwd)
+
+
+def soft_growth_rate(model, speed_kmh, scale: float) -> jax.Array:
+    """Soft maximum [1/s] of ``Re lam`` over the non-neutral eigenvalues of the Jacobian.
+
+    ``scale * logsumexp(Re lam / scale)``: smooth through crossings of the least-damped branch,
+    ``>= max Re lam`` and within ``scale * log 38`` of it (see the module docstring).
+    """
+    re = non_neutral_real_parts(jnp.linalg.eigvals(linearise.jacobian(model, speed_kmh)))
+    return scale * jax.nn.logsumexp(re / scale)

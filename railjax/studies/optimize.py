@@ -1,0 +1,211 @@
+"""Gradient-descent loop over optax optimisers, with a held-out objective and early stopping.
+
+Generic over the objective: :func:`minimise` takes a compiled ``z -> ((loss, aux), gradient)``
+and an optional held-out ``z -> loss``; :mod:`railjax.studies.tune` builds both from the Monte Carlo
+ride objective. Every step records the training and the held-out objective at the step's ``z`` (so
+over-fitting to the training realisations shows) and the returned point is the step with the
+best held-out objective.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import inspect
+import math
+import sys
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from railjax.common.errors import ConfigError
+
+__all__ = [
+    "Minimisation",
+    "make_optimizer",
+    "minimise",
+    "optimizer_names",
+]
+
+
+def optimizer_names() -> list[str]:
+    """Optax optimisers usable by name: those whose first argument is ``learning_rate``, + lbfgs."""
+    names = {"lbfgs"}
+    for name in dir(optax):
+        obj = getattr(optax, name)
+        if name.startswith("_") or not inspect.isfunction(obj):
+            continue
+        try:
+            first = next(iter(inspect.signature(obj).parameters), None)
+        except (TypeError, ValueError):
+            continue
+        if first == "learning_rate":
+            names.add(name)
+    return sorted(names)
+
+
+def make_optimizer(name: str, learning_rate: float) -> optax.GradientTransformation:
+    """An optax optimiser by name; ``"lbfgs"`` uses its own zoom line search (no learning rate).
+
+    Raises:
+        ConfigError: unknown name, or a learning rate that is not a positive number.
+    """
+    if isinstance(learning_rate, bool) or not (
+        isinstance(learning_rate, int | float)
+        and math.isfinite(learning_rate)
+        and learning_rate > 0
+    ):
+        raise ConfigError(f"learning rate must be a positive number, got {learning_rate!r}")
+    if name == "lbfgs":
+        return optax.lbfgs()
+    if name not in optimizer_names():
+        raise ConfigError(
+            f"unknown optimizer {name!r}; e.g. adam, sgd, adamw, rmsprop, lbfgs "
+            "(any optax optimiser taking a learning rate)"
+        )
+    return getattr(optax, name)(learning_rate=learning_rate)
+
+
+@dataclasses.dataclass(frozen=True)
+class Minimisation:
+    """Result of :func:`minimise` (host values).
+
+    Attributes:
+        history: per step ``{"step", "objective", "validation_objective", "z", "gradient",
+            "aux"}``, the objectives at that step's ``z`` (``validation_objective`` is ``None``
+            without a held-out objective).
+        best_step: the step with the lowest held-out (else training) objective.
+        stopped_early: ``patience`` steps passed without improvement.
+    """
+
+    history: list[dict]
+    best_step: int
+    stopped_early: bool
+
+    @property
+    def best_z(self) -> np.ndarray:
+        """Coordinates of :attr:`best_step`."""
+        return np.asarray(self.history[self.best_step]["z"])
+
+
+def _update_function(opt, loss_fn: Callable | None):
+    """Jitted ``(grad, state, z, loss) -> (z', state')``; lbfgs searches along ``loss_fn``."""
+    is_lbfgs = loss_fn is not None
+
+    def update(grad, state, z, loss):
+        if is_lbfgs:
+            updates, state = opt.update(grad, state, z, value=loss, grad=grad, value_fn=loss_fn)
+        else:
+            updates, state = opt.update(grad, state, z)
+        return optax.apply_updates(z, updates), state
+
+    return jax.jit(update)
+
+
+@functools.cache
+def _cached_update(name: str, learning_rate: float):
+    """The update of a learning-rate optimiser, compiled once per (name, rate) per process."""
+    return _update_function(make_optimizer(name, learning_rate), None)
+
+
+def check_count(name: str, value, allow_none: bool = False):
+    """``value`` as an int >= 1 (or ``None`` if allowed); :class:`ConfigError` otherwise."""
+    if value is None and allow_none:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+        raise ConfigError(f"{name} must be a whole number >= 1, got {value!r}")
+    return int(value)
+
+
+def minimise(
+    value_and_grad: Callable,
+    z0,
+    *,
+    held_out: Callable | None = None,
+    loss_fn: Callable | None = None,
+    steps: int = 30,
+    optimizer: str = "adam",
+    learning_rate: float = 0.1,
+    patience: int | None = 10,
+    progress: bool = False,
+    desc: str = "optimise",
+) -> Minimisation:
+    """Run ``steps`` optimiser steps from ``z0``; record both objectives at every step.
+
+    Args:
+        value_and_grad: ``z -> ((loss, aux), gradient)``, compiled once (e.g. a ``jax.jit``).
+        z0: (n,) starting coordinates.
+        held_out: ``z -> (loss, ...)`` or ``z -> loss`` on data the gradient never sees; early
+            stopping and the returned point follow it.
+        loss_fn: traceable scalar ``z -> loss`` for the line search of ``"lbfgs"`` (required
+            there, unused otherwise).
+        steps: optimiser steps (the history has ``steps + 1`` entries unless stopped early).
+        optimizer: an optax optimiser by name (:func:`optimizer_names`).
+        learning_rate: its learning rate.
+        patience: stop after this many steps without a better (held-out) objective; ``None``
+            never stops early.
+        progress: a progress bar over the steps on stderr.
+        desc: the progress bar's label.
+
+    Raises:
+        ConfigError: bad settings; FloatingPointError: a non-finite loss or gradient.
+    """
+    steps = check_count("steps", steps)
+    patience = check_count("patience", patience, allow_none=True)
+    opt = make_optimizer(optimizer, learning_rate)
+    if optimizer == "lbfgs" and loss_fn is None:
+        raise ConfigError("lbfgs needs loss_fn for its line search")
+    if optimizer == "lbfgs":
+        update = _update_function(opt, loss_fn)
+    else:
+        update = _cached_update(optimizer, float(learning_rate))
+    z = jnp.asarray(z0, dtype=jnp.float64)
+    state = opt.init(z)
+    history: list[dict] = []
+    best = (math.inf, 0)
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=steps, unit="step", desc=desc, file=sys.stderr, leave=False)
+    stopped = False
+    try:
+        for k in range(steps + 1):
+            (loss, aux), grad = value_and_grad(z)
+            val = None
+            if held_out is not None:
+                out = held_out(z)
+                val = float(out[0] if isinstance(out, tuple) else out)
+            entry = {
+                "step": k,
+                "objective": float(loss),
+                "validation_objective": val,
+                "z": np.asarray(z).tolist(),
+                "gradient": np.asarray(grad).tolist(),
+                "aux": jax.tree_util.tree_map(lambda a: np.asarray(a).item(), aux),
+            }
+            if not (np.isfinite(entry["objective"]) and np.all(np.isfinite(entry["gradient"]))):
+                raise FloatingPointError(
+                    f"non-finite objective or gradient at step {k}: {entry['objective']}, "
+                    f"{entry['gradient']}"
+                )
+            history.append(entry)
+            score = entry["objective"] if val is None else val
+            if score < best[0]:
+                best = (score, k)
+            if bar is not None and k:
+                bar.update(1)
+                bar.set_postfix(train=f"{entry['objective']:.4g}", held_out=f"{val or 0:.4g}")
+            if patience is not None and k - best[1] >= patience:
+                stopped = True
+                break
+            if k == steps:  # the last entry scores the final update
+                break
+            z, state = update(grad, state, z, loss)
+    finally:
+        if bar is not None:
+            bar.close()
+    return Minimisation(history=history, best_step=best[1], stopped_early=stopped)
