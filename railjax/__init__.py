@@ -1,41 +1,65 @@
 """railjax: batched, differentiable lateral dynamics of a four-axle railway passenger car.
 
-Importing railjax changes nothing in your process. Call :func:`railjax.configure` once, right
-after import, to turn on float64 (required; the drivers refuse to run without it) and, for
-sweeps on every core, ``host_devices="all"`` (see :mod:`railjax.runtime`). Jobs too large for
-the machine are refused before they allocate (:mod:`railjax.common.resources`; the limit is
-``railjax.configure(max_memory_gb=...)``).
+The front door. Every name below is loaded on first use, so ``import railjax`` (and the command
+line's ``--help``) stays fast and changes nothing in your process until you call
+:func:`configure` (float64 on, optionally one XLA device per core and a compilation cache)::
+
+    import railjax
+
+    railjax.configure()
+    car = railjax.load_preset("dumitriu2016")
+    res = railjax.sweep(car, qualities=("QN2",), speeds_kmh=(200.0,), n_seeds=4, length_m=200.0)
+
+Runs: :func:`simulate` (one track, one speed), :func:`sweep` (qualities x speeds x seeds, and
+parameter designs). Linear analysis: :func:`modes`, :func:`critical_speed`. Studies:
+:func:`tuning_problem` and :func:`tune` (gradient descent on a ride objective),
+:func:`identify` (fit unknown parameters to published observables). The layers underneath
+(:mod:`railjax.model`, :mod:`railjax.analysis`, :mod:`railjax.solve`, :mod:`railjax.io`,
+:mod:`railjax.studies`) are public too; README's layout section is their map.
 """
 
 import importlib
 
-from railjax.common.errors import ConfigError, ParameterError, ResourceError
-from railjax.model.options import ModelOptions
-
-__all__ = [
-    "ConfigError",
-    "ModelOptions",
-    "ParameterError",
-    "ResourceError",
-    "VehicleParams",
-    "configure",
-    "load_preset",
-    "save_preset",
-    "validate_params",
-    "with_values",
-]
 __version__ = "0.1.0"
 
-# Names that need JAX are imported on first use: ``import railjax.cli`` then costs milliseconds,
-# so the command line has its signal handlers in place before the 2 s import of JAX.
+# name -> module that defines it; imported on first attribute access (PEP 562).
 _LAZY = {
-    "VehicleParams": "railjax.model.params",
-    "load_preset": "railjax.model.params",
-    "save_preset": "railjax.model.params",
-    "validate_params": "railjax.model.params",
-    "with_values": "railjax.model.params",
+    # set-up
     "configure": "railjax.runtime",
+    # parameters and presets
+    "VehicleParams": "railjax.model.params",
+    "with_values": "railjax.model.params",
+    "validate_params": "railjax.model.params",
+    "load_preset": "railjax.model.presets",
+    "save_preset": "railjax.model.presets",
+    "preset_names": "railjax.model.presets",
+    "preset_scenario": "railjax.model.presets",
+    "ModelOptions": "railjax.model.options",
+    # track
+    "sample_alignment": "railjax.model.track",
+    "TrackSpec": "railjax.model.trackspec",
+    # runs
+    "RunConfig": "railjax.solve.plan",
+    "simulate": "railjax.solve.simulate",
+    "sweep": "railjax.solve.sweep",
+    # linear analysis
+    "modes": "railjax.analysis.modes",
+    "critical_speed": "railjax.analysis.critical_speed",
+    # studies
+    "tuning_problem": "railjax.studies.tuning_problem",
+    "check_gradient": "railjax.studies.tuning_problem",
+    "tune": "railjax.studies.tune",
+    "identify": "railjax.studies.identify",
+    # errors
+    "ConfigError": "railjax.common.errors",
+    "ParameterError": "railjax.common.errors",
+    "PresetError": "railjax.common.errors",
+    "ResourceError": "railjax.common.errors",
+    "TrackError": "railjax.common.errors",
 }
+_SUBPACKAGES = ("analysis", "cli", "common", "io", "model", "runtime", "solve", "studies")
+
+__all__ = sorted(_LAZY)
 
 
 def __getattr__(name: str):
@@ -43,15 +67,10 @@ def __getattr__(name: str):
         value = getattr(importlib.import_module(_LAZY[name]), name)
         globals()[name] = value
         return value
-    if name.startswith("_"):
-        raise AttributeError(f"module 'railjax' has no attribute {name!r}")
-    try:  # submodules as attributes (``railjax.model.params.UNITS``), as when the import was eager
+    if name in _SUBPACKAGES:  # ``railjax.model.params`` after a bare ``import railjax``
         return importlib.import_module(f"railjax.{name}")
-    except ModuleNotFoundError as exc:
-        if exc.name != f"railjax.{name}":
-            raise
-        raise AttributeError(f"module 'railjax' has no attribute {name!r}") from None
+    raise AttributeError(f"module 'railjax' has no attribute {name!r}")
 
 
 def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+    return sorted(set(globals()) | set(__all__) | set(_SUBPACKAGES))

@@ -12,6 +12,14 @@ to make, with :func:`configure` (the CLI calls it for itself):
   only before its backends start (before the first computation); :func:`configure` warns, and
   does nothing, when it is too late. The environment variable ``RAILJAX_HOST_DEVICES``
   (``all`` or a count) is read by :func:`configure` when no count is passed.
+* **compilation cache** (``cache_dir``): nearly all of a short run's time is XLA compiling the
+  same programs again. With a cache directory, compiled programs are kept on disk
+  (``jax_compilation_cache_dir``) and a second process running the same program loads it instead
+  of compiling. Off unless asked for in the Python API; the command line uses
+  :func:`default_cache_dir` (``$XDG_CACHE_HOME/railjax/xla``, else ``~/.cache/railjax/xla``)
+  unless ``--no-cache`` or ``RAILJAX_NO_CACHE=1``; ``RAILJAX_CACHE_DIR`` names another
+  directory. Like the device count it must be set before the first computation to catch every
+  program.
 * **several processes** (``distributed=True``): :func:`jax.distributed.initialize` joins this
   process to a run over several processes or hosts, also only before JAX's first computation
   (:mod:`railjax.solve.distributed`); sweeps then split their members by process.
@@ -34,6 +42,8 @@ import jax
 from railjax.common.errors import ConfigError
 
 ENV_HOST_DEVICES = "RAILJAX_HOST_DEVICES"
+ENV_CACHE_DIR = "RAILJAX_CACHE_DIR"
+ENV_NO_CACHE = "RAILJAX_NO_CACHE"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,6 +60,7 @@ class RuntimeInfo:
         max_total_steps: trajectory-steps allowed per job.
         process_id: this process in a distributed run (0 alone).
         processes: processes in the run (1 alone).
+        cache_dir: the persistent compilation cache in use, or ``None``.
     """
 
     float64: bool
@@ -60,6 +71,7 @@ class RuntimeInfo:
     max_total_steps: int | None = None
     process_id: int = 0
     processes: int = 1
+    cache_dir: str | None = None
 
 
 def _resolve_count(host_devices: int | str | None) -> int | None:
@@ -88,6 +100,7 @@ def configure(
     max_steps: int | None = None,
     max_total_steps: int | None = None,
     distributed=None,
+    cache_dir: str | os.PathLike | None = None,
 ) -> RuntimeInfo:
     """Turn on float64 and, if asked, split the CPU into ``host_devices`` XLA devices.
 
@@ -105,6 +118,10 @@ def configure(
             :class:`railjax.solve.distributed.ClusterSpec`: join a run over several processes or
             hosts (:mod:`railjax.solve.distributed`), before JAX's first computation;
             ``None``/``False``: this process alone. Raises :class:`ConfigError` when it cannot join.
+        cache_dir: directory of the persistent compilation cache (created if missing): compiled
+            programs are stored there and loaded by later processes instead of compiled again.
+            ``None`` leaves the cache as it is (off unless set before); see
+            :func:`default_cache_dir` for the command line's default.
 
     The three limits hold for the process until changed again; ``None`` leaves one as it is
     (``railjax.common.resources.set_limits(max_memory_gb=None)`` restores the default), and
@@ -122,6 +139,8 @@ def configure(
     guard = resources.set_limits(**{k: v for k, v in given.items() if v is not None})
     if float64:
         jax.config.update("jax_enable_x64", True)
+    if cache_dir is not None:
+        _enable_cache(cache_dir)
     if count is not None and jax.config.jax_num_cpu_devices != count:
         try:
             jax.config.update("jax_num_cpu_devices", count)
@@ -145,7 +164,59 @@ def configure(
         **guard,
         process_id=process_id,
         processes=processes,
+        cache_dir=jax.config.jax_compilation_cache_dir or None,
     )
+
+
+def default_cache_dir() -> str | None:
+    """The command line's compilation cache: ``RAILJAX_CACHE_DIR``, else per user; ``None`` if off.
+
+    Off when ``RAILJAX_NO_CACHE`` is set to anything but ``""`` or ``0``. The per-user directory
+    is ``$XDG_CACHE_HOME/railjax/xla`` (``~/.cache/railjax/xla`` without ``XDG_CACHE_HOME``).
+    """
+    if os.environ.get(ENV_NO_CACHE, "").strip() not in ("", "0"):
+        return None
+    given = os.environ.get(ENV_CACHE_DIR, "").strip()
+    if given:
+        return given
+    base = os.environ.get("XDG_CACHE_HOME", "").strip() or os.path.join(
+        os.path.expanduser("~"), ".cache"
+    )
+    return os.path.join(base, "railjax", "xla")
+
+
+def usable_cache_dir() -> str | None:
+    """:func:`default_cache_dir` if it can be created and written, else ``None`` (with a warning).
+
+    The command line's choice: a home without room for a cache costs compile time, not the run.
+    """
+    path = default_cache_dir()
+    if path is None:
+        return None
+    try:
+        os.makedirs(path, exist_ok=True)
+        if os.access(path, os.W_OK | os.X_OK):
+            return path
+    except OSError:
+        pass
+    warnings.warn(f"compilation cache {path} is not writable: running without it", RuntimeWarning,
+                  stacklevel=2)  # fmt: skip
+    return None
+
+
+def _enable_cache(cache_dir) -> None:
+    """Keep every compiled program in ``cache_dir`` (JAX's persistent compilation cache)."""
+    path = os.path.abspath(os.fspath(cache_dir))
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"cache_dir {path}: cannot create it ({exc.strerror})") from None
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise ConfigError(f"cache_dir {path}: not writable")
+    jax.config.update("jax_compilation_cache_dir", path)
+    # Every program, however quick to compile: a test suite or a CLI run is many small ones.
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
 
 def _cluster(distributed):

@@ -5,8 +5,14 @@ import pytest
 
 import railjax
 
-# Before any JAX computation: float64, and two CPU devices so that the sharded paths run.
-railjax.configure(host_devices=2)
+# One compilation cache for the whole suite: its workers and the command-line processes it starts
+# (they read RAILJAX_CACHE_DIR) load each other's compiled programs instead of compiling them
+# again, which is most of the suite's time. A fresh clone starts with an empty one.
+CACHE_DIR = os.environ.setdefault(
+    "RAILJAX_CACHE_DIR", os.path.join(os.path.dirname(os.path.dirname(__file__)), ".cache", "xla")
+)
+# Before any JAX computation: float64, two CPU devices so that the sharded paths run, the cache.
+railjax.configure(host_devices=2, cache_dir=CACHE_DIR)
 # Notebooks executed by the suite run at reduced size.
 os.environ.setdefault("RAILJAX_SMALL", "1")
 

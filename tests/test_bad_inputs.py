@@ -456,7 +456,7 @@ def test_bad_seed_range_api(args, reason):
 @pytest.mark.parametrize("seed0", [-3, 2**63, SEED_LIMIT - 1, 1.0])
 def test_sweep_and_tuning_problem_refuse_bad_seeds_before_compiling(params, seed0):
     from railjax.solve.sweep import sweep
-    from railjax.studies.tune import tuning_problem
+    from railjax.studies.tuning_problem import tuning_problem
 
     with pytest.raises(ConfigError, match="seed0"):
         sweep(params, speeds_kmh=[100.0], n_seeds=2, seed0=seed0, length_m=50.0)
@@ -742,10 +742,10 @@ API_RESOURCE_CASES = [
     ("sweep-step-1e-9", lambda p, d: railjax.solve.sweep.sweep(
         p, speeds_kmh=[100.0], length_m=50.0, step_m=1e-9),
      ["1.5e+11 integration steps per member", "a step of 1e-09 m", "a larger step_m"]),
-    ("tuning-1e12-m", lambda p, d: railjax.studies.tune.tuning_problem(p, length_m=1e12),
+    ("tuning-1e12-m", lambda p, d: railjax.studies.tuning_problem.tuning_problem(p, length_m=1e12),
      ["tuning problem needs", *MEMORY]),
-    ("tuning-step-1e-9", lambda p, d: railjax.studies.tune.tuning_problem(p, length_m=50.0,
-                                                                  step_m=1e-9),
+    ("tuning-step-1e-9",
+     lambda p, d: railjax.studies.tuning_problem.tuning_problem(p, length_m=50.0, step_m=1e-9),
      ["integration steps per member"]),
     ("paper-1e12-m",
      lambda p, d: railjax.studies.paper.study.run_paper_study(d / "report", length_m=1e12),
@@ -775,7 +775,8 @@ def test_too_large_is_refused_through_the_api(tmp_path, params, no_work, call, r
 def test_simulate_and_tune_refuse_too_many_steps(params, no_work):
     from railjax.model.track import Track
     from railjax.solve.simulate import simulate
-    from railjax.studies.tune import tune, tuning_problem
+    from railjax.studies.tune import tune
+    from railjax.studies.tuning_problem import tuning_problem
 
     track = Track(np.zeros(801), np.zeros(801), 0.25)
     with pytest.raises(railjax.ResourceError, match=r"simulate needs 1.5e\+11 integration steps"):

@@ -19,7 +19,7 @@ from railjax.common.errors import ConfigError
 from railjax.studies import tune as tune_mod
 from railjax.studies.objective import DIVERGED_PENALTY, Objective, soft_growth_rate
 from railjax.studies.optimize import make_optimizer, minimise
-from railjax.studies.tune import check_gradient, tuning_problem
+from railjax.studies.tuning_problem import check_gradient, tuning_problem
 
 LIGHT = railjax.ModelOptions(creep_law="kalker")  # what `railjax tune --creep-law kalker` runs
 SMALL_RUN = dict(length_m=30.0, lead_in_m=45.0, options=LIGHT)

@@ -16,6 +16,7 @@ References:
 from __future__ import annotations
 
 import math
+import sys
 
 import jax
 import jax.numpy as jnp
@@ -222,3 +223,14 @@ def instability_rms(
     yb = jax.lax.slice_in_dim(yb, start, yb.shape[axis], axis=axis % yb.ndim)
     ms = sliding_mean_distance(yb * yb, spacing_m, window_m, axis)
     return jnp.sqrt(jnp.max(ms, axis=axis))
+
+
+def window_samples(spacing_m: float, window_m: float) -> int:
+    """Samples of a sliding distance window (:func:`railjax.analysis.sliding_kernel`).
+
+    A grid coarser than the window (``spacing_m > window_m``) holds no window: a count larger
+    than any record is returned, so the quantity is not computed.
+    """
+    if float(spacing_m) > float(window_m):
+        return sys.maxsize
+    return len(sliding_kernel(spacing_m, window_m))

@@ -43,6 +43,14 @@ def build_parser() -> ArgumentParser:
                 continue
             raise
         mod.add_parser(sub)
+    for command in sub.choices.values():
+        command.add_argument(
+            "--no-cache",
+            action="store_true",
+            help="do not use the compilation cache (default: compiled programs are kept in "
+            "$XDG_CACHE_HOME/railjax/xla or ~/.cache/railjax/xla, or in $RAILJAX_CACHE_DIR; "
+            "RAILJAX_NO_CACHE=1 turns it off too)",
+        )
     return parser
 
 
@@ -62,14 +70,15 @@ def main(argv: list[str] | None = None) -> int:
         parser = build_parser()
         args = parser.parse_args(argv)
         from railjax.common.resources import limits
-        from railjax.runtime import configure
+        from railjax.runtime import configure, usable_cache_dir
 
         # The CLI owns its process: float64, and one XLA CPU device per core unless
         # RAILJAX_HOST_DEVICES says otherwise (sweeps split their batch over the devices); with
         # --distributed it joins the other processes, which only works before any computation.
         try:
             configure(host_devices=os.environ.get("RAILJAX_HOST_DEVICES") or "all",
-                      distributed=cluster_spec(args))  # fmt: skip
+                      distributed=cluster_spec(args),
+                      cache_dir=None if args.no_cache else usable_cache_dir())  # fmt: skip
         except (CliError, ConfigError) as exc:
             return emit_error(str(exc))
         try:

@@ -1,7 +1,6 @@
 """``railjax tune``: tune suspension parameters by gradient descent on a Monte Carlo ride objective.
 
-Runs :func:`railjax.studies.tune.tune` on :func:`railjax.studies.tune.tuning_problem`: training
-seeds for the gradient, separate held-out seeds for early stopping and for the reported improvement,
+Runs :func:`railjax.tune` on :func:`railjax.tuning_problem`: training seeds for the gradient, separate held-out seeds for early stopping and for the reported improvement,
 the linear critical speed kept above ``--min-critical-kmh`` by a smooth penalty. ``--out`` writes
 the tuned car as a preset file that ``--preset`` of every command reads; ``--plot`` the objectives
 and the parameters against the step. ``--json`` prints ``{"initial", "final", "history",
@@ -186,7 +185,8 @@ def run(args) -> int:
     from railjax.model.options import ModelOptions
     from railjax.model.spectrum import TrackError
     from railjax.studies.optimize import make_optimizer
-    from railjax.studies.tune import check_tune, tune, tuning_problem
+    from railjax.studies.tune import tune
+    from railjax.studies.tuning_problem import check_tune, tuning_problem
 
     _check_paths(args)
     for name, n in (("--steps", args.steps), ("--patience", args.patience)):

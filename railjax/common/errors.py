@@ -31,3 +31,7 @@ class ResourceError(ConfigError):
 
     The message is one line naming the estimate, the limit and what to change.
     """
+
+
+class TrackError(ValueError):
+    """An invalid track configuration or file; the message is one line and names the culprit."""

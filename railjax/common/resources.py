@@ -3,7 +3,7 @@
 Every entry point (track synthesis :func:`railjax.model.track.sample_alignment`, CSV resampling
 :func:`railjax.model.track.track_from_samples` and :func:`railjax.io.track_files.load_alignment`,
 :func:`railjax.solve.simulate.simulate`, :func:`~railjax.solve.simulate.simulate_many`,
-:func:`~railjax.solve.sweep.sweep`, :func:`railjax.studies.tune.tuning_problem` and
+:func:`~railjax.solve.sweep.sweep`, :func:`railjax.studies.tuning_problem.tuning_problem` and
 :func:`~railjax.studies.tune.tune`, :func:`railjax.studies.paper.study.run_paper_study`, and the
 commands built on them) calls one check here after validating its arguments and before building an
 array. A job that cannot run is refused with :class:`ResourceError` (a

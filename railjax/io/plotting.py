@@ -234,7 +234,6 @@ def _assessment_figures(result, idx, keep, title, tag, outdir, params) -> list[P
     from railjax.analysis import comfort as comfort_mod
     from railjax.analysis import safety
     from railjax.solve.samples import sampling_rates_hz
-    from railjax.studies.sweep_assessment import window_samples
 
     s, plan = result.series, result.plan
     iq, iv, n = idx
@@ -254,7 +253,7 @@ def _assessment_figures(result, idx, keep, title, tag, outdir, params) -> list[P
         ax.set_title(f"{title}: continuous comfort (5 s rms of Wd-weighted acceleration)")
         written.append(save_and_close(fig, outdir / f"comfort_{tag}.png"))
     spacing = float(plan.save_spacing_m)
-    n_2m = window_samples(spacing, safety.SLIDING_WINDOW_M)
+    n_2m = safety.window_samples(spacing, safety.SLIDING_WINDOW_M)
     if int(keep.sum()) >= n_2m:
         m = np.asarray(
             safety.sliding_mean_distance(np.asarray(s.sum_y)[iq, iv, n][start:], spacing, axis=0)

@@ -11,6 +11,8 @@ import math
 
 import jax.numpy as jnp
 
+from railjax.common.errors import TrackError
+
 # --- §1 ORE B176 spectrum -------------------------------------------------------------------
 
 OMEGA_C = 0.8246
@@ -26,10 +28,6 @@ D1_BAND_M = (3.0, 25.0)
 
 MM2_PER_CYCLE_FACTOR = 2.0 * math.pi * 1e6
 """m^2/(rad/m) -> mm^2/(cycle/m), one-sided to one-sided (spec §1)."""
-
-
-class TrackError(ValueError):
-    """An invalid track configuration or file; the message is one line and names the culprit."""
 
 
 def ore_b176_psd(omega, A=A_HIGH):

@@ -40,7 +40,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-import sys
 from typing import Any
 
 import jax
@@ -64,8 +63,8 @@ from railjax.analysis.safety import (
     SLIDING_WINDOW_M,
     YQ_LIMIT,
     instability_filter,
-    sliding_kernel,
     sliding_mean_distance,
+    window_samples,
 )
 from railjax.analysis.stats import percentile_band
 from railjax.model.params import VehicleParams
@@ -296,17 +295,6 @@ _SHAPES = {
     "y_over_q_2m_max": (4, 2),
     "instability_rms": (4,),
 }
-
-
-def window_samples(spacing_m: float, window_m: float) -> int:
-    """Samples of a sliding distance window (:func:`railjax.analysis.safety.sliding_kernel`).
-
-    A grid coarser than the window (``spacing_m > window_m``) holds no window: a count larger
-    than any record is returned, so the quantity is not computed.
-    """
-    if float(spacing_m) > float(window_m):
-        return sys.maxsize
-    return len(sliding_kernel(spacing_m, window_m))
 
 
 @dataclasses.dataclass(frozen=True)

@@ -1,0 +1,454 @@
+"""A tuning problem: the car, the tuned parameters, the objective and the members it runs.
+
+:func:`tuning_problem` validates and builds it; :class:`TuningProblem` gives the objective, its
+gradient (forward or reverse mode) and their compiled programs; :func:`check_gradient` compares
+the gradient with central differences. :mod:`railjax.studies.tune` describes the objective.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from collections.abc import Callable, Mapping, Sequence
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from railjax.common import resources
+from railjax.common.checks import check_seeds
+from railjax.common.errors import ConfigError
+from railjax.common.precision import require_float64
+from railjax.common.units import check_speeds_kmh, kmh_to_ms
+from railjax.model.dynamics import prepare
+from railjax.model.params import (
+    VehicleParams,
+    with_values,
+)
+from railjax.model.spectrum import quality_sigma
+from railjax.model.trackspec import TrackSpec
+from railjax.solve.plan import RunConfig, RunPlan, make_plan
+from railjax.solve.simulate import shard_batch, sweep_members
+from railjax.studies.objective import Objective, drop_nonfinite_cotangent, soft_growth_rate
+from railjax.studies.optimize import check_count
+from railjax.studies.tunable import (
+    FORWARD_MAX_PARAMS,
+    GRADIENT_MODES,
+    Tunable,
+    make_tunable,
+    tunable_values,
+)
+
+__all__ = [
+    "TuningProblem",
+    "check_gradient",
+    "check_tune",
+    "tuning_problem",
+]
+
+
+@dataclasses.dataclass(frozen=True)
+class TuningProblem:
+    """A validated tuning problem: everything but the optimiser (build with :func:`tuning_problem`).
+
+    Attributes:
+        params: the starting car.
+        tunable: tuned parameters and their coordinates.
+        objective: what is minimised.
+        speeds_kmh: speeds of the members [km/h].
+        quality: track-quality label (``"QN2"`` or ``"sigma=..."``).
+        sigma_m: D1-band standard deviation of the alignment [m].
+        seeds: training seeds.
+        validation_seeds: held-out seeds (never used for the gradient).
+        plan: static run layout of every member.
+        track: track synthesis settings.
+        config: the run asked for.
+    """
+
+    params: VehicleParams
+    tunable: Tunable
+    objective: Objective
+    speeds_kmh: tuple[float, ...]
+    quality: str
+    sigma_m: float
+    seeds: tuple[int, ...]
+    validation_seeds: tuple[int, ...]
+    plan: RunPlan
+    track: TrackSpec
+    config: RunConfig
+
+    def settings(self) -> dict:
+        """The problem as plain values (for reports and ``--json``)."""
+        t = self.tunable
+        return {
+            "params": list(t.names),
+            "bounds": {n: list(b) for n, b in zip(t.names, t.bounds, strict=True) if b},
+            "speeds_kmh": list(self.speeds_kmh),
+            "quality": self.quality,
+            "sigma_m": self.sigma_m,
+            "seeds": list(self.seeds),
+            "validation_seeds": list(self.validation_seeds),
+            "length_m": float(self.config.length_m),
+            "lead_in_m": float(self.config.lead_in_m),
+            "step_m": self.plan.step_m,
+            "options": dataclasses.asdict(self.config.options),
+            "objective": self.objective.settings(),
+            "track": dataclasses.asdict(self.track),
+        }
+
+    @property
+    def static(self) -> _Static:
+        """What the compiled programs depend on (hashable): names, box flags, objective, run."""
+        return _Static(self.tunable.names, self.tunable.bounded, self.objective, self.plan,
+                       self.track)  # fmt: skip
+
+    def members(self, seeds) -> tuple[jax.Array, jax.Array, jax.Array]:
+        """Flat ``(seeds, sigmas, speeds)`` of the members of ``seeds`` x speeds."""
+        s, v = np.meshgrid(np.asarray(seeds, dtype=np.int64), self.speeds_kmh, indexing="ij")
+        n = s.size
+        return shard_batch(
+            (jnp.asarray(s.ravel()), jnp.full(n, self.sigma_m), jnp.asarray(v.ravel())), n
+        )
+
+    def evaluate(self, z, members, *, per_member_params: bool = False):
+        """``(loss, aux)`` at ``z`` over ``members`` (pure; see the module docstring).
+
+        ``aux`` has the mean of each objective term over the members that ran through, the
+        number of diverged members, the largest ``|u|`` [m] and, with a stability penalty, the
+        soft growth rate [1/s] at ``min_critical_kmh`` and the penalty.
+        """
+        return _evaluate(self.static, self.params, self.tunable.arrays(), z, members,
+                         per_member_params)  # fmt: skip
+
+    def _mode(self, mode: str) -> str:
+        if mode not in GRADIENT_MODES:
+            raise ConfigError(f"gradient mode must be one of {', '.join(GRADIENT_MODES)}")
+        if mode == "auto":
+            return "forward" if self.tunable.size <= FORWARD_MAX_PARAMS else "reverse"
+        return mode
+
+    def value_and_grad(self, mode: str = "auto") -> Callable:
+        """``(z, members) -> ((loss, aux), gradient)`` (pure; :meth:`compiled` for its jit)."""
+        return functools.partial(_value_and_grad, self.static, self._mode(mode), self.params,
+                                 self.tunable.arrays())  # fmt: skip
+
+    def loss_fn(self, members, mode: str = "auto") -> Callable:
+        """Scalar ``z -> loss`` over ``members`` whose ``jax.grad`` is computed in ``mode``.
+
+        Forward mode is wired in through ``jax.custom_vjp``, so a caller that asks for a
+        reverse-mode gradient (the ``optax`` line searches) gets the forward-mode one.
+        """
+        if self._mode(mode) == "reverse":
+            return lambda z: self.evaluate(z, members, per_member_params=True)[0]
+        vg = self.value_and_grad(mode)
+
+        @jax.custom_vjp
+        def loss(z):
+            return self.evaluate(z, members)[0]
+
+        def fwd(z):
+            (value, _), grad = vg(z, members)
+            return value, grad
+
+        loss.defvjp(fwd, lambda grad, ct: (ct * grad,))
+        return loss
+
+    def compiled(self, kind: str, mode: str = "auto") -> Callable:
+        """The compiled ``"loss"`` (``(z, members) -> (loss, aux)``) or ``"value_and_grad"``.
+
+        One program per :attr:`static` key, member count and mode, shared by every problem
+        that differs only in values: starting car, bounds, seeds, sigma, and speeds that keep
+        the plan's step.
+        """
+        arrays = self.tunable.arrays()
+        if kind == "loss":
+            return functools.partial(_loss_jit, self.static, self.params, arrays)
+        if kind == "value_and_grad":
+            return functools.partial(_vg_jit, self.static, self._mode(mode), self.params, arrays)
+        raise ValueError(f"kind must be 'loss' or 'value_and_grad', got {kind!r}")
+
+
+class _Static(NamedTuple):
+    names: tuple[str, ...]
+    bounded: tuple[bool, ...]
+    objective: Objective
+    plan: RunPlan
+    track: TrackSpec
+
+
+def _car(names, params: VehicleParams, values) -> VehicleParams:
+    return with_values(params, **{n: values[i] for i, n in enumerate(names)})
+
+
+def _evaluate(static: _Static, params, arrays, z, members, per_member_params=False):
+    """:meth:`TuningProblem.evaluate` as a pure function of arrays (``static`` hashable)."""
+    obj = static.objective
+    model = prepare(_car(static.names, params, tunable_values(static.bounded, arrays, z)))
+    seeds, sigmas, speeds = members
+    run_model = model
+    if per_member_params:  # reverse mode: each member's cotangent cleaned on its own
+        n = seeds.shape[0]
+        run_model = jax.tree_util.tree_map(
+            lambda a: drop_nonfinite_cotangent(jnp.broadcast_to(a, (n, *a.shape))), model
+        )
+    metrics, _ = sweep_members(static.plan, static.track, run_model, seeds, sigmas, speeds)
+    diverged = metrics.diverged
+    rms = metrics.acc_rms
+    parts = {
+        "rms_worst": jnp.max(rms, axis=-1),
+        "rms_points": rms @ jnp.asarray(obj.point_weights),
+    }
+    if static.plan.assess:  # N_MV from the time loop (smooth percentile)
+        parts["nmv_worst"] = jnp.max(metrics.assessment.nmv_y_smooth, axis=-1)
+    member = sum(w * parts[k] for k, w in obj.terms)
+    u = jnp.max(metrics.u_max, axis=-1)
+    flange = jnp.zeros_like(u)
+    if obj.flange_weight > 0:
+        u_ref = obj.flange_fraction * 0.5 * model.params.track.clearance
+        flange = obj.flange_weight * jax.nn.softplus((u - u_ref) / obj.flange_scale_m)
+    member = jnp.where(diverged, obj.diverged_penalty, member + flange)
+    loss = jnp.mean(member)
+    n_ok = jnp.sum(~diverged)
+    # Term means over the members that ran through (NaN when none did).
+    aux = {
+        k: jnp.where(n_ok > 0, jnp.sum(jnp.where(diverged, 0.0, parts[k])), jnp.nan)
+        / jnp.maximum(n_ok, 1)
+        for k in obj.names
+    }
+    aux["flange_penalty"] = jnp.mean(jnp.where(diverged, 0.0, flange))
+    aux["n_diverged"] = jnp.sum(diverged)
+    aux["u_max_m"] = jnp.max(jnp.where(diverged, 0.0, u))
+    if obj.min_critical_kmh is not None:
+        g = soft_growth_rate(model, obj.min_critical_kmh, obj.critical_scale)
+        penalty = obj.critical_weight * jax.nn.softplus(g / obj.critical_scale)
+        loss = loss + penalty
+        aux["growth_rate_per_s"] = g
+        aux["critical_penalty"] = penalty
+    return loss, aux
+
+
+def _value_and_grad(static: _Static, mode: str, params, arrays, z, members):
+    """``((loss, aux), gradient)`` in ``mode`` (``"forward"`` or ``"reverse"``)."""
+    if mode == "reverse":
+        return jax.value_and_grad(
+            lambda x: _evaluate(static, params, arrays, x, members, True), has_aux=True
+        )(z)
+
+    def push(t):
+        return jax.jvp(lambda x: _evaluate(static, params, arrays, x, members), (z,), (t,),
+                       has_aux=True)  # fmt: skip
+
+    # One batched tangent per parameter; the primal does not depend on them (out_axes None).
+    eye = jnp.eye(z.shape[0], dtype=z.dtype)
+    value, tangents, aux = jax.vmap(push, out_axes=(None, 0, None))(eye)
+    return (value, aux), tangents
+
+
+def _loss(static: _Static, params, arrays, z, members):
+    return _evaluate(static, params, arrays, z, members)
+
+
+_loss_jit = jax.jit(_loss, static_argnums=0)
+_vg_jit = jax.jit(_value_and_grad, static_argnums=(0, 1))
+
+
+def _series_for(objective: Objective, config: RunConfig) -> RunConfig:
+    """The run config of the objective: no series (metrics, and N_MV, reduced in the loop)."""
+    return dataclasses.replace(
+        config, save_spacing_m=None, save_rate_hz=None, assess="nmv_worst" in objective.names
+    )
+
+
+def _check_comfort_block(plan: RunPlan, speeds) -> None:
+    """N_MV needs one 5 s block of evaluated stretch at the highest speed."""
+    from railjax.analysis.comfort import COMFORT_WINDOW_S
+
+    v = float(np.max(speeds))
+    have_s = (plan.i_end - plan.i_start) * plan.step_m / kmh_to_ms(v)
+    if have_s < COMFORT_WINDOW_S - 1e-9:
+        raise ConfigError(
+            f"objective nmv_worst needs at least one {COMFORT_WINDOW_S:g} s comfort block: "
+            f"the evaluated stretch lasts {have_s:.3f} s at {v:g} km/h"
+        )
+
+
+def _check_resources(plan, track, n_train, n_held, n_params, mode, steps=1) -> None:
+    """Refuse, before anything is built, a problem beyond the limits of :mod:`resources`.
+
+    ``n_train``, ``n_held``: training and held-out members (seeds x speeds). All members of an
+    objective run in one program (no chunking), the training and the held-out one after the
+    other, so the larger set counts. Forward mode carries one tangent per parameter with the
+    state; reverse mode recomputes one checkpointed segment. Work: ``steps`` optimiser steps,
+    each a gradient (about 2.3 + 1.15 n forward runs in forward mode, 6.5 in reverse mode,
+    ``benchmarks/README.md``) and a held-out objective.
+    """
+    n_max = max(n_train, n_held)
+    cost = 2.3 + 1.15 * n_params if mode == "forward" else 6.5
+    runs = steps * (cost * n_train + n_held)
+    resources.check_run(
+        plan,
+        what="tuning problem",
+        n_members=n_max,
+        chunk=n_max,
+        dx_m=track.dx_m,
+        tangents=n_params if mode == "forward" else 0,
+        reverse=mode == "reverse",
+        extra_steps=int(max(runs - n_max, 0) * plan.n_steps),
+        hint=resources.spell(
+            "use fewer seeds (n_seeds, n_validation_seeds), speeds or a shorter length_m",
+            "use fewer --seeds/--validation-seeds or a shorter --length-m",
+        ),
+        work_hint=resources.spell(
+            "use fewer steps, seeds (n_seeds, n_validation_seeds) or a shorter length_m",
+            "use fewer --steps, --seeds/--validation-seeds or a shorter --length-m",
+        ),
+    )
+
+
+def check_tune(problem: TuningProblem, *, steps: int = 30, gradient_mode: str = "auto") -> None:
+    """Refuse a :func:`tune` run beyond the memory and work limits of the resource guard.
+
+    What :func:`tune` checks first, for callers that want the refusal before anything else
+    (the command line, before its log line).
+
+    Raises:
+        railjax.common.errors.ResourceError: the estimate, the limit and what to change.
+    """
+    n_speeds = len(problem.speeds_kmh)
+    _check_resources(problem.plan, problem.track, len(problem.seeds) * n_speeds,
+                     len(problem.validation_seeds) * n_speeds, problem.tunable.size,
+                     problem._mode(gradient_mode), steps)  # fmt: skip
+
+
+def _seeds(n: int, start: int) -> tuple[int, ...]:
+    return tuple(range(int(start), int(start) + n))
+
+
+def tuning_problem(
+    params: VehicleParams,
+    names: Sequence[str] = ("c_yc", "c_xc"),
+    *,
+    bounds: Mapping[str, tuple[float, float]] | None = None,
+    speeds_kmh: Sequence[float] = (200.0,),
+    quality: str = "QN2",
+    vmax_kmh: float = 200.0,
+    sigma_m: float | None = None,
+    n_seeds: int = 16,
+    n_validation_seeds: int = 16,
+    seed0: int = 0,
+    objective: Objective | str | Mapping[str, float] = "rms_worst",
+    min_critical_kmh: float | None = None,
+    critical_margin: float = 1.1,
+    flange_weight: float = 0.0,
+    config: RunConfig | None = None,
+    track: TrackSpec = TrackSpec(),
+    **settings,
+) -> TuningProblem:
+    """Build and validate a :class:`TuningProblem`.
+
+    Args:
+        params: the starting car.
+        names: parameters to tune (any of :func:`railjax.model.params.parameter_names`, positive).
+        bounds: ``{name: (lo, hi)}`` box bounds [SI], optional per parameter.
+        speeds_kmh: speeds of the objective [km/h] (each seed runs at each speed).
+        quality: UIC 518 level (``"QN1"``/``"QN2"``) for the speed class ``vmax_kmh``.
+        vmax_kmh: the vehicle's maximum speed [km/h].
+        sigma_m: explicit D1-band sigma [m] instead of ``quality``.
+        n_seeds: training realisations, seeds ``seed0 ..``.
+        n_validation_seeds: held-out realisations, the seeds after the training ones.
+        seed0: first training seed.
+        objective: an :class:`Objective`, a term name or ``{term: weight}``.
+        min_critical_kmh: critical speed to keep [km/h]; default ``critical_margin * vmax_kmh``
+            (unless ``objective`` is an :class:`Objective`, which carries its own).
+        critical_margin: see ``min_critical_kmh``.
+        flange_weight: weight of the flange penalty [m/s^2] (0: off; see :class:`Objective`),
+            unless ``objective`` is an :class:`Objective`.
+        config: run of every member (default: 500 m evaluated, metrics only).
+        track: track synthesis settings.
+        **settings: :class:`railjax.solve.plan.RunConfig` fields replacing those of ``config``.
+    """
+    require_float64()
+    from railjax.solve.simulate import config_with  # one rule for keyword run settings
+
+    config = config_with(config, settings, RunConfig(length_m=500.0))
+    if not isinstance(track, TrackSpec):
+        raise ConfigError(f"track must be a TrackSpec, got {type(track).__name__}")
+    tunable = make_tunable(params, names, bounds)
+    if not isinstance(objective, Objective):
+        if not (math.isfinite(critical_margin) and critical_margin > 0):
+            raise ConfigError(f"critical_margin must be > 0, got {critical_margin!r}")
+        v_crit = critical_margin * vmax_kmh if min_critical_kmh is None else min_critical_kmh
+        objective = Objective(
+            terms=objective, min_critical_kmh=v_crit, flange_weight=float(flange_weight)
+        )
+    speeds = check_speeds_kmh(speeds_kmh)
+    config = _series_for(objective, config)
+    if sigma_m is not None:
+        if not (math.isfinite(sigma_m) and sigma_m > 0):
+            raise ConfigError(f"sigma_m must be a positive number [m], got {sigma_m!r}")
+        label, sigma = f"sigma={sigma_m * 1e3:g}mm", float(sigma_m)
+    else:
+        if not isinstance(quality, str):
+            raise ConfigError(f"quality must be a name such as 'QN2', got {quality!r}")
+        label, sigma = quality, float(quality_sigma(quality, vmax_kmh))
+    n_seeds = check_count("n_seeds", n_seeds)
+    n_validation_seeds = check_count("n_validation_seeds", n_validation_seeds)
+    # Training and held-out seeds are one consecutive range.
+    seed0, _ = check_seeds(
+        seed0, n_seeds + n_validation_seeds, count_name="n_seeds + n_validation_seeds"
+    )
+    # The step must be stable for the starting car; a tuned damper that needs a finer step
+    # shows as a diverged member (penalised), never as a silently wrong one.
+    plan = make_plan(config, params, speeds)
+    track.validate(plan.track_length_m, config.lead_in_m)
+    if "nmv_worst" in objective.names:
+        _check_comfort_block(plan, speeds)
+    mode = "forward" if tunable.size <= FORWARD_MAX_PARAMS else "reverse"  # as "auto" picks
+    n_speeds = len(speeds)
+    _check_resources(plan, track, n_seeds * n_speeds, n_validation_seeds * n_speeds,
+                     tunable.size, mode)  # fmt: skip
+    seeds = _seeds(n_seeds, seed0)
+    validation = _seeds(n_validation_seeds, seed0 + n_seeds)
+    return TuningProblem(
+        params=params,
+        tunable=tunable,
+        objective=objective,
+        speeds_kmh=tuple(float(v) for v in speeds),
+        quality=label,
+        sigma_m=sigma,
+        seeds=seeds,
+        validation_seeds=validation,
+        plan=plan,
+        track=track,
+        config=config,
+    )
+
+
+# --- gradient check -----------------------------------------------------------------------------
+
+
+def check_gradient(problem: TuningProblem, z=None, *, mode: str = "auto", h: float = 1e-4) -> dict:
+    """Gradient of the training objective against central finite differences in ``z``.
+
+    Returns ``{"gradient", "finite_difference", "rel_err", "h"}`` with ``rel_err`` the largest
+    ``|g - fd|`` over the components divided by ``max |fd|`` (float64; ``h`` in log space, a
+    relative step of the parameter).
+    """
+    z = jnp.asarray(problem.tunable.z0() if z is None else z, dtype=jnp.float64)
+    members = problem.members(problem.seeds)
+    _, g = problem.compiled("value_and_grad", mode)(z, members)
+    loss = problem.compiled("loss")
+    g = np.asarray(g)
+    fd = np.empty_like(g)
+    for i in range(z.shape[0]):
+        e = jnp.zeros_like(z).at[i].set(h)
+        fd[i] = (float(loss(z + e, members)[0]) - float(loss(z - e, members)[0])) / (2 * h)
+    scale = max(float(np.max(np.abs(fd))), 1e-300)
+    return {
+        "gradient": g.tolist(),
+        "finite_difference": fd.tolist(),
+        "rel_err": float(np.max(np.abs(g - fd)) / scale),
+        "h": h,
+    }
