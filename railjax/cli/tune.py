@@ -1,10 +1,11 @@
 """``railjax tune``: tune suspension parameters by gradient descent on a Monte Carlo ride objective.
 
-Runs :func:`railjax.tune` on :func:`railjax.tuning_problem`: training seeds for the gradient, separate held-out seeds for early stopping and for the reported improvement,
-the linear critical speed kept above ``--min-critical-kmh`` by a smooth penalty. ``--out`` writes
-the tuned car as a preset file that ``--preset`` of every command reads; ``--plot`` the objectives
-and the parameters against the step. ``--json`` prints ``{"initial", "final", "history",
-"gradient_check_rel_err", "settings", ...}`` (:meth:`railjax.studies.tune.TuneResult.to_dict`).
+Runs :func:`railjax.tune` on :func:`railjax.tuning_problem`: training seeds for the gradient,
+separate held-out seeds for early stopping and for the reported improvement, the linear critical
+speed kept above ``--min-critical-kmh`` by a smooth penalty. ``--out`` writes the tuned car as a
+preset file that ``--preset`` of every command reads; ``--plot`` the objectives and the parameters
+against the step. ``--json`` prints ``{"initial", "final", "history", "gradient_check_rel_err",
+"settings", ...}`` (:meth:`railjax.studies.tune.TuneResult.to_dict`).
 """
 
 from __future__ import annotations
