@@ -181,3 +181,22 @@ def test_bad_input_exits_2_with_one_line(extra, capsys):
     assert captured.out == ""
     lines = captured.err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("railjax: error:"), captured.err
+
+
+def test_compilation_cache_is_filled_once_and_then_only_read(tmp_path):
+    # The claim "compiled programs are cached": a second identical command compiles nothing new
+    # (every program loads from the cache the first run wrote), and --no-cache writes none.
+    cache = tmp_path / "xla"
+    env = {**os.environ, "RAILJAX_CACHE_DIR": str(cache)}
+    env.pop("RAILJAX_NO_CACHE", None)
+    cmd = [sys.executable, "-m", "railjax", "modes", "--speed-kmh", "200", "--json"]
+    first = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
+    entries = sorted(p.name for p in cache.iterdir())
+    assert entries, "the first run stored no compiled program"
+    second = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
+    assert sorted(p.name for p in cache.iterdir()) == entries  # nothing compiled again
+    assert json.loads(second.stdout) == json.loads(first.stdout)
+    off = tmp_path / "off"
+    env_off = {**env, "RAILJAX_CACHE_DIR": str(off)}
+    subprocess.run([*cmd, "--no-cache"], env=env_off, capture_output=True, check=True)
+    assert not off.exists()
