@@ -15,10 +15,9 @@ from test_results import NS, SPEEDS, _plan, synthetic_sweep
 import railjax.analysis.modes
 from railjax.analysis import safety as safety_mod
 from railjax.analysis import series_assessment
-from railjax.analysis.stats import percentile_band
 from railjax.common import jsonio
-from railjax.io.results import load_dataset, save_dataset, sweep_to_dataset
-from railjax.io.summary import summarise
+from railjax.io import results as results_mod
+from railjax.io import summary as summary_mod
 from railjax.model.params import with_values
 from railjax.model.presets import load_preset
 from railjax.model.vary import parameter_design
@@ -89,14 +88,40 @@ def test_member_by_member_equals_assess_series(assessed, params):
     assert a.notes == ()
 
 
+def _band_of_four(x):
+    """Median, p5, p95 of 4 values by hand: linear interpolation at rank (n - 1) q = 3 q."""
+    s = sorted(float(v) for v in x)
+    assert len(s) == 4
+    # Ranks 1.5 (median), 0.15 (p5) and 2.85 (p95) of the sorted values 0..3.
+    return {"median": (s[1] + s[2]) / 2, "p5": s[0] + 0.15 * (s[1] - s[0]),
+            "p95": s[2] + 0.85 * (s[3] - s[2])}  # fmt: skip
+
+
+def test_band_of_four_is_numpys_default_percentile():
+    # The oracle below, checked once against numpy's linear percentiles and a hand case.
+    assert _band_of_four([4.0, 1.0, 3.0, 2.0]) == pytest.approx(
+        {"median": 2.5, "p5": 1.15, "p95": 3.85}
+    )
+    x = np.random.default_rng(3).normal(size=4)
+    got = _band_of_four(x)
+    want = np.percentile(x, [50.0, 5.0, 95.0])
+    assert [got["median"], got["p5"], got["p95"]] == pytest.approx(want.tolist(), rel=1e-12)
+
+
 def test_summary_and_dataset(assessed, params, tmp_path):
     res, a, _ = assessed
-    summary = summarise(res, assessment=a)
+    summary = summary_mod.summarise(res, assessment=a)
     text = jsonio.dumps(summary)  # strict JSON
     run = json.loads(text)["runs"][NS]  # QN2, 100 km/h: holds the diverged member (1, 0, 3)
     ok = ~res.metrics.diverged[1, 0]
+    assert ok.tolist() == [True, True, True, False, True]
     assert set(run["comfort"]) == {"centre", "front", "rear"}
-    assert run["comfort"]["rear"]["nmv_y"] == percentile_band(a.nmv_y[1, 0, :, 2], where=ok)
+    # Every band is over the four members that did not diverge (an independent oracle, not
+    # railjax.analysis.stats): the diverged one's values (NaN here) must not enter.
+    for ip, p in enumerate(("centre", "front", "rear")):
+        for name in ("nmv_y", "cc_y_max", "wz_y"):
+            x = getattr(a, name)[1, 0, :, ip]
+            assert run["comfort"][p][name] == pytest.approx(_band_of_four(x[ok]), rel=1e-12)
     assert set(run["safety"]) >= {
         "sum_y_2m_max_kn",
         "prudhomme_limit_kn",
@@ -106,13 +131,16 @@ def test_summary_and_dataset(assessed, params, tmp_path):
         "instability_limit_kn",
     }
     sf = run["safety"]
-    sy = a.sum_y_2m_max[1, 0].max(axis=-1) / 1e3
-    assert sf["sum_y_2m_max_kn"] == pytest.approx(percentile_band(sy, where=ok))
-    yq = a.y_over_q_2m_max[1, 0].max(axis=(-2, -1))
+    sy = a.sum_y_2m_max[1, 0].max(axis=-1) / 1e3  # max over the wheelsets [kN]
+    assert sf["sum_y_2m_max_kn"] == pytest.approx(_band_of_four(sy[ok]), rel=1e-12)
+    yq = a.y_over_q_2m_max[1, 0].max(axis=(-2, -1))  # max over the eight wheels
+    assert sf["y_over_q_2m_max"] == pytest.approx(_band_of_four(yq[ok]), rel=1e-12)
     assert sf["y_over_q_2m_max"]["p95"] == pytest.approx(np.percentile(yq[ok], 95.0))
+    inst = a.instability_rms[1, 0].max(axis=-1) / 1e3
+    assert sf["instability_rms_kn"] == pytest.approx(_band_of_four(inst[ok]), rel=1e-12)
     assert sf["y_over_q_limit"] == 0.8
     assert sf["instability_limit_kn"] == pytest.approx(sf["prudhomme_limit_kn"] / 2)
-    ds = sweep_to_dataset(res, params, assessment=a)
+    ds = results_mod.sweep_to_dataset(res, params, assessment=a)
     assert ds.nmv_y.dims == ("quality", "speed", "seed", "point")
     assert ds.sum_y_2m_max.dims == ("quality", "speed", "seed", "wheelset")
     assert ds.y_over_q_2m_max.dims == ("quality", "speed", "seed", "wheelset", "wheel")
@@ -120,7 +148,7 @@ def test_summary_and_dataset(assessed, params, tmp_path):
     for name in (*assessment.MEMBER_VARIABLES, "prudhomme_limit", "y_over_q_limit"):
         assert {"units", "long_name"} <= set(ds[name].attrs), name
     assert ds.sum_y_2m_max.attrs["units"] == "N" and ds.nmv_y.attrs["units"] == "1"
-    back = load_dataset(save_dataset(ds, tmp_path / "a.nc"))
+    back = results_mod.load_dataset(results_mod.save_dataset(ds, tmp_path / "a.nc"))
     np.testing.assert_array_equal(back.instability_rms.values, a.instability_rms)
     assert back.attrs["assessment_notes"] == []
 
@@ -132,7 +160,7 @@ def test_short_record_gives_null(params, monkeypatch):
     monkeypatch.setattr(railjax.analysis.modes, "hunting_frequencies", no_modes)
     res = _shortened(synthetic_sweep(), 60.0)  # 2.2 s at 100 km/h, 1.1 s at 200 km/h
     a = assessment.assess_sweep(res, params)
-    run = json.loads(jsonio.dumps(summarise(res, assessment=a)))["runs"][0]
+    run = json.loads(jsonio.dumps(summary_mod.summarise(res, assessment=a)))["runs"][0]
     none = {"median": None, "p5": None, "p95": None}
     assert run["comfort"]["centre"]["nmv_y"] == none and run["comfort"]["rear"]["cc_y_max"] == none
     assert run["safety"]["instability_rms_kn"] == none
@@ -158,9 +186,9 @@ def test_parameter_sets(params):
         for name in assessment.MEMBER_VARIABLES:
             np.testing.assert_allclose(getattr(a, name)[k], getattr(one, name), equal_nan=True)
         assert a.prudhomme_limit[k] == one.prudhomme_limit
-    ds = sweep_to_dataset(both, params, assessment=a)
+    ds = results_mod.sweep_to_dataset(both, params, assessment=a)
     assert ds.prudhomme_limit.dims == ("m_c",) and ds.hunting_frequency.dims == ("m_c", "speed")
     assert ds.nmv_y.dims == ("m_c", "quality", "speed", "seed", "point")
-    assert summarise(both, assessment=a)["runs"][0]["safety"]["prudhomme_limit_kn"] == (
+    assert summary_mod.summarise(both, assessment=a)["runs"][0]["safety"]["prudhomme_limit_kn"] == (
         pytest.approx(a.prudhomme_limit[0] / 1e3)
     )

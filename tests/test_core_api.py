@@ -5,6 +5,7 @@ Every claim README makes about the core goes through public functions here: ``in
 Monte Carlo objective against finite differences is README's own snippet (``test_readme.py``).
 """
 
+import json
 import subprocess
 import sys
 
@@ -229,18 +230,34 @@ def test_configure_after_jax_started_warns_and_keeps_one_device():
 
 
 def test_sweep_on_one_device_of_several_cores_warns():
-    # No configure(host_devices=...): a sweep must say it uses one core, not run silently.
+    # No configure(host_devices=...): a sweep on one device of a host with several cores must say
+    # so, once, pointing at the caller; on a one-core host there is nothing to say. The core
+    # count is the child's os.cpu_count, set here, so both cases run on any machine.
     code = (
-        "import os, warnings, railjax; railjax.configure()\n"
+        "import json, os, warnings, jax, railjax\n"
+        "os.environ.pop('RAILJAX_HOST_DEVICES', None); railjax.configure()\n"
+        "from railjax import engine\n"
         "from railjax.solve.sweep import RunConfig, TrackSpec, sweep\n"
-        "with warnings.catch_warnings(record=True) as w:\n"
-        "    warnings.simplefilter('always')\n"
-        "    sweep(railjax.load_preset(), speeds_kmh=[150.0], n_seeds=1,\n"
-        "          track=TrackSpec(taper_m=5.0), config=RunConfig(length_m=40.0, lead_in_m=10.0,\n"
-        "          options=railjax.ModelOptions(creep_law='kalker', normal_load_passes=0)))\n"
-        "print(os.cpu_count(), sum('railjax sweeps run on 1 of' in str(x.message) for x in w))\n"
+        "def run(cores):\n"
+        "    os.cpu_count = lambda: cores\n"
+        "    with warnings.catch_warnings(record=True) as w:\n"
+        "        warnings.simplefilter('always')\n"
+        "        sweep(railjax.load_preset(), speeds_kmh=[150.0], n_seeds=1,\n"
+        "              track=TrackSpec(taper_m=5.0), config=RunConfig(length_m=40.0,\n"
+        "              lead_in_m=10.0, options=railjax.ModelOptions(creep_law='kalker',\n"
+        "              normal_load_passes=0)))\n"
+        "    return [[x.category.__name__, str(x.message), x.filename] for x in w]\n"
+        "out = {'devices': jax.local_device_count(), 'eight': run(8), 'again': run(8)}\n"
+        "engine._warn_single_device.cache_clear()\n"
+        "out['one'] = run(1)\n"
+        "print(json.dumps(out))\n"
     )
     out = _python(code)
     assert out.returncode == 0, out.stderr
-    cores, n_warnings = out.stdout.split()
-    assert n_warnings == ("1" if int(cores) > 1 else "0")
+    res = json.loads(out.stdout)
+    assert res["devices"] == 1
+    [(category, message, filename)] = res["eight"]
+    assert category == "RuntimeWarning" and filename == "<string>"  # the sweep's caller
+    assert message.startswith("railjax sweeps run on 1 of 8 cores")
+    assert "railjax.configure(host_devices='all')" in message
+    assert res["again"] == [] and res["one"] == []  # once per process; one core: silent

@@ -215,9 +215,42 @@ def test_vector_field_gradients_match_finite_differences(params, track, law):
 
 
 def test_simulation_result_reports_status(params, track):
-    res = simulate(params, track, 160.0, length_m=50.0, lead_in_m=50.0, save_rate_hz=None)
-    assert res.status in ("ok", "flange contact")
-    assert res.series is None
+    # Four runs of one program (the fixture's layout: only the leaves change), each built for one
+    # outcome; the status must follow each run's own |u| against the 6 mm half clearance.
+    def run(values, slopes):
+        tr = jax.tree_util.tree_unflatten(
+            jax.tree_util.tree_structure(track), [values, slopes, track.dx]
+        )
+        return simulate(params, tr, 160.0, length_m=50.0, lead_in_m=50.0, save_rate_hz=None)
+
+    half_clearance = 0.5 * float(params.track.clearance)
+    x = np.asarray(track.x)
+    # On straight track, a 20 cm lateral bump (Gaussian, 6 m) at 75 m, inside the evaluated
+    # 50-100 m: a wheel lifts (measured: from 10 cm; 5 cm only reaches the flange).
+    bump = 0.2 * np.exp(-(((x - 75.0) / 6.0) ** 2))
+    runs = {
+        # A quarter of the QN2 level: the wheelsets stay well inside the clearance.
+        "ok": run(0.25 * track.values, 0.25 * track.slopes),
+        # QN2 at 160 km/h: the leading wheelsets reach the flange (measured 6.4 mm).
+        "flange contact": run(track.values, track.slopes),
+        # The track turns non-finite at 60 m, after the flange contact: so does the state.
+        "diverged": run(track.values.at[240:].set(jnp.nan), track.slopes),
+        "derailed": run(jnp.asarray(bump), jnp.asarray(np.gradient(bump, x))),
+    }
+    for want, res in runs.items():
+        m = res.metrics
+        assert res.status == ("diverged" if want == "derailed" else want), want
+        assert res.series is None
+        assert bool(m.diverged) == (want in ("diverged", "derailed")), want
+        assert np.all(np.isfinite(m.acc_max)) and np.all(np.isfinite(m.u_max)), want
+        if not m.diverged:
+            assert bool(m.flange_contact) == (m.u_max.max() > half_clearance), want
+    assert runs["ok"].metrics.u_max.max() < 0.5 * half_clearance
+    assert runs["flange contact"].metrics.u_max.max() > half_clearance
+    # 'diverged' outranks the flange contact this run had before the track turned non-finite.
+    assert runs["diverged"].metrics.flange_contact
+    # The bump derails by wheel lift, not by a non-finite state.
+    assert runs["derailed"].metrics.q_min.min() < 0.0
 
 
 def test_wheel_forces_include_the_flange_reaction(params):

@@ -1,5 +1,8 @@
 """Engine: fixed-step runs against scipy, sweeps against loops, per-member failure isolation."""
 
+import dataclasses
+import math
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -11,10 +14,11 @@ from railjax.common.errors import ConfigError
 from railjax.common.units import kmh_to_ms
 from railjax.model import conventions as cv
 from railjax.model.dynamics import make_vector_field, prepare
-from railjax.model.track import Track, sample_alignment
+from railjax.model.spectrum import band_variance
+from railjax.model.track import Track, band_sigma, sample_alignment
 from railjax.model.trackspec import TrackSpec
 from railjax.solve.chunking import CHUNK_MEMORY_BYTES, DEFAULT_CHUNK_SIZE, default_chunk_size
-from railjax.solve.integrate import STATUS_DIVERGED
+from railjax.solve.integrate import STATUS_DIVERGED, STATUS_NAMES, STATUS_OK
 from railjax.solve.plan import RunConfig, make_plan
 from railjax.solve.reference import simulate_adaptive
 from railjax.solve.simulate import simulate, simulate_many
@@ -225,12 +229,24 @@ def test_diverging_member_is_flagged_and_others_untouched(params, small_sweep):
 
 
 def test_huge_irregularity_is_flagged_per_member(params, small_sweep):
+    # A 0.2 m D1 sigma (180 x QN2) is far beyond what the car can run on: both of its members are
+    # 'diverged' (not merely in flange contact) and frozen without NaN, while the QN2 members run
+    # in the same chunk are 'ok' and bit for bit the members of a sweep without the huge level.
     res = sweep(params, speeds_kmh=[100.0], sigmas_m=[small_sweep.sigmas_m[0], 0.2], **SMALL)
-    assert np.all(res.metrics.status[1] >= 1)  # flange contact at least, or diverged
-    assert np.all(np.isfinite(res.metrics.acc_max))
-    np.testing.assert_allclose(
-        res.metrics.acc_max[0, 0], small_sweep.metrics.acc_max[0, 0], rtol=1e-12
-    )
+    m = res.metrics
+    assert STATUS_NAMES[STATUS_DIVERGED] == "diverged" and STATUS_NAMES[STATUS_OK] == "ok"
+    assert m.status[1, 0].tolist() == [STATUS_DIVERGED] * 2 and m.diverged[1, 0].all()
+    assert m.status[0, 0].tolist() == [STATUS_OK] * 2
+    assert not m.diverged[0].any() and not m.flange_contact[0].any()
+    assert res.n_failed.tolist() == [[0], [2]]
+    assert np.all(np.isfinite(m.acc_max)) and np.all(np.isfinite(m.acc_rms))
+    for field in dataclasses.fields(m):
+        got, want = getattr(m, field.name), getattr(small_sweep.metrics, field.name)
+        if want is None:
+            assert got is None, field.name
+            continue
+        assert not np.any(np.isnan(got)), field.name
+        np.testing.assert_array_equal(got[0, 0], want[0, 0], err_msg=field.name)
 
 
 def test_bad_configs_raise(params):
@@ -270,12 +286,36 @@ def test_default_step_is_the_largest_stable_divisor_of_the_grid(params):
 
 
 def test_sweep_track_band_is_configurable(params, small_sweep):
-    d1 = sweep(
-        params, speeds_kmh=[100.0, 200.0], qualities=("QN2",),
-        track=TrackSpec(lambda_min_m=3.0, lambda_max_m=25.0), **SMALL,
-    )  # fmt: skip
+    band = TrackSpec(lambda_min_m=3.0, lambda_max_m=25.0)  # D1 alone
+    d1 = sweep(params, speeds_kmh=[100.0, 200.0], qualities=("QN2",), track=band, **SMALL)
     assert d1.settings["lambda_min_m"] == 3.0 and d1.settings["lambda_max_m"] == 25.0
+    # The sweep ran on the band's tracks: its 100 km/h members equal runs on tracks synthesised
+    # with that band from the same seeds (simulate_many as compiled by test_diverging_member_...).
+    plan, sigma = small_sweep.plan, float(small_sweep.sigmas_m[0])
+    tracks = [band.sample(jax.random.key(int(s)), sigma, plan.track_length_m) for s in d1.seeds]
+    batch = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *tracks)
+    metrics, _ = simulate_many(params, batch, [100.0] * len(tracks), plan)
+    for name in ("acc_max", "acc_rms", "u_max", "sum_y_max"):
+        np.testing.assert_allclose(getattr(d1.metrics, name)[0, 0], getattr(metrics, name),
+                                   rtol=1e-12, err_msg=name)  # fmt: skip
     # Same sigma in the D1 band, no long wavelengths: a different response.
     assert not np.allclose(d1.metrics.acc_rms, small_sweep.metrics.acc_rms)
+    # What the band does to the track: the D1 level is the same for both bands (the scaling), and
+    # the default 1-120 m band adds the spectrum's variance outside D1. On 20 km (the 60 m of the
+    # sweep's stationary track hold too few long waves to measure it) the 3-25 m track's whole rms
+    # is its D1 sigma and the default's is sqrt(var(1-120 m) / var(3-25 m)) = 2.61 times larger
+    # (ORE B176, closed form); measured within 3.5 % over 30 seeds, 8 % allowed.
+    for tr in (tracks[0], TrackSpec().sample(jax.random.key(0), sigma, plan.track_length_m)):
+        assert float(band_sigma(tr.stationary_values(), 0.25)) == pytest.approx(sigma, rel=1e-9)
+
+    def long_rms(spec):  # one compiled synthesis (op by op, 20 km costs seconds of compiling)
+        tr = jax.jit(lambda key: spec.sample(key, sigma, 20000.0))(jax.random.key(0))
+        return float(np.std(tr.stationary_values()))
+
+    rms_d1, rms_all = long_rms(band), long_rms(TrackSpec())
+    assert rms_d1 == pytest.approx(sigma, rel=0.01)
+    ratio = math.sqrt(float(band_variance(1.0, 1.0, 120.0) / band_variance(1.0, 3.0, 25.0)))
+    assert ratio == pytest.approx(2.61, abs=0.01)
+    assert rms_all / rms_d1 == pytest.approx(ratio, rel=0.08)
     with pytest.raises(ConfigError, match="taper_m"):
         sweep(params, speeds_kmh=[100.0], track=TrackSpec(taper_m=40.0), **SMALL)

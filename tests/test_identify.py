@@ -1,5 +1,4 @@
-"""Identification of unstated parameters (railjax.studies.identify): gradients, recovery,
-information, CLI.
+"""Identification of unstated parameters (railjax.identify): gradients, recovery, information, CLI.
 
 Tiny runs (3 seeds x 60 m at 100 and 200 km/h): every test shares the module's compiled programs
 (one static key), so the module compiles one forward and one Jacobian program.
@@ -11,20 +10,15 @@ import dataclasses
 import json
 import math
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import railjax
 from railjax.cli import main
 from railjax.common.errors import ConfigError
-from railjax.studies.identification import (
-    HUNTING_LOG_SD,
-    N_TABLE,
-    OBSERVABLES,
-    identification_problem,
-    paper_cells,
-)
-from railjax.studies.identify import IdentifyResult, _lm, identifiability, identified_source
+from railjax.studies import identification as identification_mod
+from railjax.studies import identify as identify_mod
 
 TINY = dict(n_seeds=3, length_m=60.0, lead_in_m=40.0)
 UNKNOWNS = ("conicity", "h_floor", "alignment_scale")
@@ -32,7 +26,7 @@ UNKNOWNS = ("conicity", "h_floor", "alignment_scale")
 
 @pytest.fixture(scope="module")
 def problem(params):
-    return identification_problem(params, UNKNOWNS, **TINY)
+    return identification_mod.identification_problem(params, UNKNOWNS, **TINY)
 
 
 @pytest.fixture(scope="module")
@@ -40,29 +34,113 @@ def at_start(problem):
     return problem.evaluate(problem.tunable.z0(), jacobian=True)
 
 
+# The paper's Table 2 as the spec prints it (reference-results.md): {(speed, stat): (centre, front,
+# rear)} [m/s^2], typed from the spec, not from railjax.studies.identify.
+SPEC_TABLE2 = {
+    (100, "max"): (0.29, 0.28, 0.38),
+    (100, "rms"): (0.08, 0.10, 0.12),
+    (200, "max"): (0.32, 0.40, 0.44),
+    (200, "rms"): (0.09, 0.14, 0.12),
+}
+POINTS = ("centre", "front", "rear")
+
+
+def _spec_cells():
+    """(12,) the spec's Table 2 in OBSERVABLES order (looked up by name)."""
+    out = np.full(identification_mod.N_TABLE, np.nan)
+    for (v, q), row in SPEC_TABLE2.items():
+        for p, value in zip(POINTS, row, strict=True):
+            out[identification_mod.OBSERVABLES.index(f"table2/{v}/{p}/{q}")] = value
+    return out
+
+
+def _softplus_bounds(r, x):
+    """``r`` is ``softplus(x)``: in ``(max(x, 0), max(x, 0) + log 2]`` and at most ``e^x``."""
+    assert max(x, 0.0) < r <= max(x, 0.0) + math.log(2.0) * (1 + 1e-12), (r, x)
+    assert r <= math.exp(x) * (1 + 1e-9), (r, x)
+
+
 def test_residual_vector_and_weights(problem, at_start):
     r, aux, jac = at_start
-    assert r.shape == (len(OBSERVABLES),) and jac.shape == (
-        len(OBSERVABLES),
+    j = identification_mod.OBSERVABLES.index
+    assert r.shape == (len(identification_mod.OBSERVABLES),) and jac.shape == (
+        len(identification_mod.OBSERVABLES),
         3,
     )
     assert np.all(np.isfinite(r)) and np.all(np.isfinite(jac))
-    # The Table 2 residuals are log(median / paper) in units of the seeds' log spread.
-    expect = np.log(aux["median"] / paper_cells()) / np.asarray(problem.log_sd)
-    np.testing.assert_allclose(r[:N_TABLE], expect, rtol=1e-12)
+    # The median over seeds is Harrell-Davis: for 3 values the Beta(2, 2) weights are
+    # I_{1/3} = 7/27, I_{2/3} - I_{1/3} = 13/27, 7/27 (I_x(2, 2) = 3x^2 - 2x^3), after sorting.
+    assert float(identification_mod._median(jnp.array([10.0, 1.0, 2.0]))) == pytest.approx(
+        103 / 27, rel=1e-12
+    )
+    # The weights are the seeds' spread of log(cell) at the start.
     np.testing.assert_allclose(problem.log_sd, aux["log_spread"], rtol=1e-12)
-    # The hunting residual is the frequency of railjax.analysis.modes' least-damped bogie/wheelset
-    # mode.
+    assert np.all(np.asarray(problem.log_sd) > 0)
+    # Default targets: the spec's Table 2 cell by cell and its 3.6 Hz line.
+    np.testing.assert_array_equal(identification_mod.paper_cells(), _spec_cells())
+    expect = np.log(aux["median"] / _spec_cells()) / np.asarray(problem.log_sd)
+    np.testing.assert_allclose(r[: identification_mod.N_TABLE], expect, rtol=1e-12)
+    # Targets at a known ratio to the model's own medians and weights of our choosing: each cell's
+    # residual is log(e^d) / s = d / s (0 where the target is the median), the hunting line's
+    # log(e^0.06) / 0.03 = 2; the other residuals do not depend on the targets or weights.
+    d = np.array([0.0, 0.3, -0.3, 1.0, -1.0, 0.0, 0.05, -2.0, 2.0, 0.7, -0.1, 0.0])
+    s = np.linspace(0.1, 1.2, identification_mod.N_TABLE)
+    known = dataclasses.replace(
+        problem,
+        table2_target=tuple(aux["median"] * np.exp(-d)),
+        log_sd=tuple(s),
+        hunting_target_hz=float(aux["hunting_hz"]) * math.exp(-0.06),
+    )
+    rk, aux_k = known.evaluate(problem.tunable.z0())
+    np.testing.assert_allclose(rk[: identification_mod.N_TABLE], d / s, rtol=1e-9, atol=1e-12)
+    assert rk[j("hunting_hz")] == pytest.approx(2.0, rel=1e-9)
+    np.testing.assert_allclose(
+        rk[identification_mod.N_TABLE + 1 :],
+        r[identification_mod.N_TABLE + 1 :],
+        rtol=1e-9,
+        atol=1e-15,
+    )
+    np.testing.assert_allclose(aux_k["median"], aux["median"], rtol=1e-12)
+    # The hunting residual is the frequency of the least-damped bogie/wheelset mode (modes).
     ms = railjax.analysis.modes.modes(
         problem.car(problem.tunable.z0()), 200.0, problem.modes_options
     )
-    f = railjax.analysis.modes.hunting_mode_frequency(ms)
+    f = railjax.analysis.modes._hunting_mode_frequency(ms)
     assert aux["hunting_hz"] == pytest.approx(f, rel=1e-9)
-    assert r[OBSERVABLES.index("hunting_hz")] == pytest.approx(
-        math.log(f / 3.6) / HUNTING_LOG_SD, rel=1e-9
+    assert problem.hunting_target_hz == 3.6
+    assert r[j("hunting_hz")] == pytest.approx(math.log(f / 3.6) / 0.03, rel=1e-9)
+    # One-sided penalties, softplus of the violation in units of its scale (module docstring):
+    # |u| < 6 mm, soft from 5.75 mm by 0.1 mm. At the start the largest seed median of |u| at
+    # 200 km/h sits in that margin (violated: above max(x, 0)); with the track at half its
+    # amplitude it is below 5.5 mm and the penalty about 0 (< softplus(-2.5) = 0.08).
+    u = aux["u_median_200_m"]
+    x_u = (u.max() - 5.75e-3) / 1e-4
+    assert 5.75e-3 < u.max() < 6.5e-3
+    _softplus_bounds(r[j("u_below_6mm")], x_u)
+    # Leading wheelsets (1 and 3, of the front and rear bogie) above the trailing ones by more
+    # than 10 scales of 0.1 mm: satisfied, so about 0 (a swap of leading and trailing gives ~20).
+    for k, (lead, trail) in enumerate(((0, 1), (2, 3)), start=1):
+        x = (u[trail] - u[lead]) / 1e-4
+        assert x < -10
+        _softplus_bounds(r[j(f"leading_above_trailing/bogie{k}")], x)
+    # The carbody centre below both bogie points (scale 5e-3 m/s^2) on the medians: satisfied at
+    # the start by more than 3 scales in every cell, so each penalty is below e^-3.
+    med = aux["median"]
+    for v in (100, 200):
+        for q in ("max", "rms"):
+            a = {p: med[j(f"table2/{v}/{p}/{q}")] for p in POINTS}
+            x = (a["centre"] - min(a["front"], a["rear"])) / 5e-3
+            assert x < -3
+            _softplus_bounds(r[j(f"centre_below_bogies/{v}/{q}")], x)
+    # The |u| penalty falls with |u|: half the track amplitude.
+    start = problem.values(problem.tunable.z0())
+    half = problem.tunable.coordinates(
+        [0.5 if n == "alignment_scale" else start[n] for n in problem.names]
     )
+    r_half, aux_half = problem.evaluate(half)
+    assert aux_half["u_median_200_m"].max() < 5.5e-3
+    assert r_half[j("u_below_6mm")] < 0.08 < r[j("u_below_6mm")]
     # The floor depth enters the accelerations only; it cannot move the eigenvalues or |u|.
-    j = OBSERVABLES.index
     col = list(problem.names).index("h_floor")
     assert jac[j("hunting_hz"), col] == 0.0 and jac[j("u_below_6mm"), col] == pytest.approx(0.0)
 
@@ -87,8 +165,10 @@ def test_recovers_known_parameters_from_its_own_observables(problem):
     synthetic = dataclasses.replace(problem, table2_target=tuple(aux["median"].tolist()),
                                     hunting_target_hz=float(aux["hunting_hz"]))  # fmt: skip
     r, _ = synthetic.evaluate(zt)
-    assert np.max(np.abs(r[: N_TABLE + 1])) < 1e-9  # zero residual at the truth
-    z, r, _, jac, history = _lm(synthetic, problem.tunable.z0(), iterations=12, progress=False)
+    assert np.max(np.abs(r[: identification_mod.N_TABLE + 1])) < 1e-9  # zero residual at the truth
+    z, r, _, jac, history = identify_mod._lm(
+        synthetic, problem.tunable.z0(), iterations=12, progress=False
+    )
     found = synthetic.values(z)
     for n, v in truth.items():
         assert found[n] == pytest.approx(v, rel=2e-3), (n, found, history[-1])
@@ -100,25 +180,49 @@ def test_identifiability_names_what_the_data_cannot_separate():
     rng = np.random.default_rng(0)
     a = rng.normal(size=20)
     jac = np.stack([a, 2.0 * a, rng.normal(size=20)], axis=1)  # p1, p2 act only as p1 + 2 p2
-    info = identifiability(jac, ("p1", "p2", "p3"))
+    info = identify_mod.identifiability(jac, ("p1", "p2", "p3"))
     corr = np.asarray(info["correlation"])
     np.testing.assert_allclose(corr, corr.T, atol=1e-12)
     assert info["eigenvalues"][0] < 1e-10 * info["eigenvalues"][-1]
     v = np.asarray(info["eigenvectors"][0])  # the flat direction: p1 - p2 / 2 (normalised)
     assert abs(abs(v @ np.array([2.0, -1.0, 0.0]) / math.sqrt(5))) == pytest.approx(1.0)
-    info = identifiability(np.eye(3) * np.array([1.0, 10.0, 100.0]), ("a", "b", "c"))
+    info = identify_mod.identifiability(np.eye(3) * np.array([1.0, 10.0, 100.0]), ("a", "b", "c"))
     np.testing.assert_allclose(info["log_sd"], [1.0, 0.1, 0.01])
     np.testing.assert_allclose(info["correlation"], np.eye(3), atol=1e-12)
 
 
-def test_cli_identifies_writes_a_loadable_preset_and_reports_bounds(tmp_path, capsys, params):
+def test_cli_identifies_writes_a_loadable_preset_and_reports_bounds(
+    tmp_path, capsys, params, at_start
+):
     out, plot = tmp_path / "identified.json", tmp_path / "residuals.png"
     rc = main(["identify", "--params", *UNKNOWNS, "--seeds", "3", "--length-m", "60",
                "--lead-in-m", "40", "--iterations", "2", "--band-grid", "none", "--json",
                "--out", str(out), "--plot", str(plot), "--no-progress"])  # fmt: skip
     assert rc == 0
     report = json.loads(capsys.readouterr().out)
-    assert report["unknowns"] == list(UNKNOWNS) and report["loss"] <= report["loss_start"]
+    assert report["unknowns"] == list(UNKNOWNS)
+    # The command fits the problem the API builds from the same settings: its start is ours.
+    r0 = at_start[0]
+    np.testing.assert_allclose(report["residuals_start"], r0, rtol=1e-9, atol=1e-15)
+    assert report["loss_start"] == pytest.approx(float(r0 @ r0), rel=1e-12)
+    assert report["loss"] == pytest.approx(float(np.sum(np.square(report["residuals"]))))
+    # Both Levenberg-Marquardt iterations took a step, each lowering the loss (measured 200.5 ->
+    # 99.4 -> 59.6): a fit that rejects every step, or accepts one that raises the loss, fails.
+    steps, last = report["history"][:-1], report["history"][-1]
+    assert len(steps) == 2 and all(h["accepted"] for h in steps), steps
+    losses = np.array([h["loss"] for h in report["history"]])
+    assert np.all(np.diff(losses) < 0), losses
+    for h, after in zip(steps, losses[1:], strict=True):  # the accepted trial is the next point
+        assert h["loss_trial"] == pytest.approx(after, rel=1e-12)
+    assert last["loss"] == pytest.approx(report["loss"]) and last["values"] == report["values"]
+    # Measured: 0.30 of the start loss; half leaves room for another machine's rounding.
+    assert report["loss"] < 0.5 * report["loss_start"]
+    # The hunting line (4.36 Hz at the start, residual 6.4) moves most of the way to 3.6 Hz.
+    hz = report["hunting_hz"]
+    assert abs(hz["fit"] - 3.6) < 0.5 * abs(hz["start"] - 3.6)
+    assert report["values"] != report["start"]
+    for n, (lo, hi) in report["bounds"].items():
+        assert lo < report["values"][n] < hi, n
     assert set(report["information"]) >= {"correlation", "log_sd", "eigenvalues", "fisher"}
     assert plot.stat().st_size > 0
     car = railjax.load_preset(out)
@@ -136,7 +240,7 @@ def test_cli_identifies_writes_a_loadable_preset_and_reports_bounds(tmp_path, ca
 
 def test_at_bound_is_reported(problem):
     z = problem.tunable.coordinates([0.0505, 1.0, 1.0])  # conicity 1 % above its lower bound
-    res = IdentifyResult(
+    res = identify_mod.IdentifyResult(
         problem=problem, z=z, values=problem.values(z), start=problem.values(z), band=(1.0, 120.0),
         band_scores=[], residuals_start=np.zeros(3), residuals=np.zeros(3),
         median_start=np.zeros(12), median=np.zeros(12), hunting_hz_start=0.0, hunting_hz=0.0,
@@ -146,7 +250,7 @@ def test_at_bound_is_reported(problem):
     info = res.information()  # the Fisher information over the two free unknowns only
     assert info["names"] == ["h_floor", "alignment_scale"]
     assert info["at_bound"]["conicity"]["bound"] == "lower"
-    assert "AT THE LOWER BOUND" in identified_source(res, "conicity")
+    assert "AT THE LOWER BOUND" in identify_mod.identified_source(res, "conicity")
 
 
 @pytest.mark.parametrize(
@@ -162,7 +266,7 @@ def test_at_bound_is_reported(problem):
 )
 def test_bad_problems_are_refused(params, kwargs, message):
     with pytest.raises(ConfigError, match=message):
-        identification_problem(params, **{"unknowns": None, **TINY, **kwargs})
+        identification_mod.identification_problem(params, **{"unknowns": None, **TINY, **kwargs})
 
 
 @pytest.mark.parametrize(

@@ -13,13 +13,11 @@ import pytest
 import railjax
 from railjax.analysis import critical_speed
 from railjax.analysis import modes as modes_mod
-from railjax.analysis.modes import modes_vs_speed
 from railjax.cli import main
 from railjax.common.units import kmh_to_ms, ms_to_kmh
 from railjax.model import conventions as cv
 from railjax.model import linearise as linearise_mod
 from railjax.model.creep import contact_patch
-from railjax.model.linearise import KALKER, _jacobian_si, jacobian
 from railjax.model.suspension import suspension_matrices
 
 
@@ -50,7 +48,8 @@ def test_suspension_rows_of_jacobian_equal_assembled_matrices(ref):
 
 
 def test_reference_car_modes(ref):
-    res = modes_vs_speed(ref, np.array([30.0, 100.0, 200.0]))
+    speeds = np.array([30.0, 100.0, 200.0])
+    res = modes_mod.modes_vs_speed(ref, speeds)
     for ms in res.mode_sets:
         # With primary suspension and creep, no eigenvalue is neutral.
         assert ms.n_neutral == 0
@@ -63,6 +62,27 @@ def test_reference_car_modes(ref):
     ms = res.mode_sets[1]
     body = [f for f, d in zip(ms.frequency_hz, ms.dominant, strict=True) if d.startswith("carbody")]
     assert len(body) >= 3 and 0.3 < min(body) < 2.0
+    # README (what the identification found) states the carbody lines at 200 km/h (`railjax
+    # paper`'s modal analysis) to three decimals: 0.458, 0.777, 1.202 Hz, the same for both
+    # presets. The tolerance 5e-4 Hz is that rounding. Measured: the identified preset 0.4579,
+    # 0.7775, 1.2016 Hz; the as-read one 0.4580, 0.7773 and 1.2007 Hz, whose upper sway rounds
+    # to 1.201: README's 1.202 is the identified preset's, and the two presets' lines agree to
+    # 1e-3 Hz (README: "do not depend on the unknowns"), which is what is asserted for the
+    # as-read car's upper sway.
+    readme = {"carbody lower sway": 0.458, "carbody yaw": 0.777, "carbody upper sway": 1.202}
+    identified = modes_mod.modes_vs_speed(railjax.load_preset("dumitriu2016-identified"), speeds)
+    lines = {}
+    for name, ms in (("as-read", res.mode_sets[2]), ("identified", identified.mode_sets[2])):
+        assert ms.speed_kmh == 200.0
+        lines[name] = {}
+        for label in readme:  # one mode of each label at 200 km/h
+            (f,) = [f for f, d in zip(ms.frequency_hz, ms.dominant, strict=True) if d == label]
+            lines[name][label] = f
+    for key, hz in readme.items():
+        assert lines["identified"][key] == pytest.approx(hz, abs=5e-4), key
+        assert lines["as-read"][key] == pytest.approx(lines["identified"][key], abs=1e-3), key
+        if key != "carbody upper sway":
+            assert lines["as-read"][key] == pytest.approx(hz, abs=5e-4), key
 
 
 def _free_wheelsets(ref, roll_coeff):
@@ -148,7 +168,7 @@ def test_critical_speed_not_found_flags():
 @pytest.mark.parametrize("speeds_kmh", [[1.0], [100.0, 700.0], [float("nan")], []])
 def test_speeds_outside_the_accepted_range_raise(ref, speeds_kmh):
     with pytest.raises(railjax.ConfigError, match="speed"):
-        modes_vs_speed(ref, speeds_kmh)
+        modes_mod.modes_vs_speed(ref, speeds_kmh)
 
 
 def test_bad_critical_speed_search_range_raises(ref):
@@ -162,11 +182,15 @@ def test_speeds_in_kmh_match_the_si_core(ref):
     # The public km/h functions and the SI vector field agree: the Jacobian at 100 km/h is the one
     # at the same speed in m/s, and the mode sets report the speed they were asked for.
     model = railjax.model.dynamics.prepare(ref)
-    a_kmh = np.asarray(jax.jit(jacobian)(model, 100.0))
-    a_si = np.asarray(jax.jit(_jacobian_si, static_argnums=2)(model, kmh_to_ms(100.0), KALKER))
+    a_kmh = np.asarray(jax.jit(linearise_mod.jacobian)(model, 100.0))
+    a_si = np.asarray(
+        jax.jit(linearise_mod._jacobian_si, static_argnums=2)(
+            model, kmh_to_ms(100.0), linearise_mod.KALKER
+        )
+    )
     # Same matrix up to the one rounding of the speed conversion (inside or outside jit).
     np.testing.assert_allclose(a_kmh, a_si, rtol=1e-13, atol=1e-13 * np.abs(a_si).max())
-    res = modes_vs_speed(ref, [50.0, 150.0])
+    res = modes_mod.modes_vs_speed(ref, [50.0, 150.0])
     assert [ms.speed_kmh for ms in res.mode_sets] == [50.0, 150.0]
     assert res.speeds_kmh.tolist() == [50.0, 150.0]
     assert ms_to_kmh(kmh_to_ms(150.0)) == pytest.approx(150.0, rel=1e-15)
@@ -177,7 +201,7 @@ def test_vmap_over_speeds_equals_loop(ref):
     batched = modes_mod.spectra(ref, speeds)
     model = railjax.model.dynamics.prepare(ref)
     for i, v in enumerate(speeds):
-        a = jax.jit(jacobian)(model, jnp.asarray(v))
+        a = jax.jit(linearise_mod.jacobian)(model, jnp.asarray(v))
         lam_loop = np.linalg.eigvals(np.asarray(a))
         lam_vmap = batched.eigenvalues[i]
         # Same matrix through two eig implementations: sorted spectra agree to rounding.
@@ -252,7 +276,7 @@ def test_campbell_diagram(ref):
 
     from railjax.io.study_plots import plot_campbell
 
-    res = modes_vs_speed(ref, [60.0, 120.0, 180.0])
+    res = modes_mod.modes_vs_speed(ref, [60.0, 120.0, 180.0])
     axes = Figure().subplots(2, 1)
     ax_f, ax_z = plot_campbell(res, axes=axes, max_frequency_hz=None)
     assert (ax_f, ax_z) == tuple(axes)
