@@ -19,7 +19,7 @@ from railjax.common.units import kmh_to_ms, ms_to_kmh
 from railjax.model import conventions as cv
 from railjax.model import linearise as linearise_mod
 from railjax.model.creep import contact_patch
-from railjax.model.linearise import KALKER, _jacobian_si, jacobian
+from railjax.model.linearise import KALKER, jacobian, jacobian_si
 from railjax.model.suspension import suspension_matrices
 
 
@@ -163,7 +163,7 @@ def test_speeds_in_kmh_match_the_si_core(ref):
     # at the same speed in m/s, and the mode sets report the speed they were asked for.
     model = railjax.model.dynamics.prepare(ref)
     a_kmh = np.asarray(jax.jit(jacobian)(model, 100.0))
-    a_si = np.asarray(jax.jit(_jacobian_si, static_argnums=2)(model, kmh_to_ms(100.0), KALKER))
+    a_si = np.asarray(jax.jit(jacobian_si, static_argnums=2)(model, kmh_to_ms(100.0), KALKER))
     # Same matrix up to the one rounding of the speed conversion (inside or outside jit).
     np.testing.assert_allclose(a_kmh, a_si, rtol=1e-13, atol=1e-13 * np.abs(a_si).max())
     res = modes_vs_speed(ref, [50.0, 150.0])
