@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from railjax.common.checks import check_number, check_numbers
 from railjax.common.errors import ConfigError
 
 KMH_PER_MS = 3.6
@@ -32,16 +33,14 @@ def ms_to_kmh(speed):
 def check_speeds_kmh(speeds_kmh, *, name: str = "speed_kmh") -> np.ndarray:
     """Validate concrete speeds [km/h]; return them as a 1-D float array.
 
+    A scalar is one speed. Strings and bools are refused, inside a list too (NumPy would read
+    ``"200"`` as 200 km/h and ``True`` as 1 km/h).
+
     Raises:
-        ConfigError: empty, non-numeric, non-finite or outside
+        ConfigError: empty, non-numeric, not 1-D, non-finite or outside
             [:data:`SPEED_MIN_KMH`, :data:`SPEED_MAX_KMH`].
     """
-    if isinstance(speeds_kmh, str):
-        raise ConfigError(f"{name} must be a number or a sequence of numbers, got {speeds_kmh!r}")
-    try:
-        v = np.atleast_1d(np.asarray(speeds_kmh, dtype=float))
-    except (TypeError, ValueError):
-        raise ConfigError(f"{name} must be numbers [km/h], got {speeds_kmh!r}") from None
+    v = np.atleast_1d(check_numbers(speeds_kmh, name, unit="km/h"))
     if v.ndim != 1:
         raise ConfigError(f"{name} must be a scalar or a 1-D sequence, got shape {v.shape}")
     if v.size == 0:
@@ -52,3 +51,19 @@ def check_speeds_kmh(speeds_kmh, *, name: str = "speed_kmh") -> np.ndarray:
             f"{name} = {bad[0]:g} km/h is outside {SPEED_MIN_KMH:g}-{SPEED_MAX_KMH:g} km/h"
         )
     return v
+
+
+def check_speed_kmh(speed_kmh, *, name: str = "speed_kmh", hint: str = "") -> float:
+    """Validate one concrete speed [km/h] (a number, not a sequence); return it as a float.
+
+    Args:
+        speed_kmh: the speed.
+        name: the argument's name for messages.
+        hint: where several speeds go instead, appended to the message for a sequence.
+
+    Raises:
+        ConfigError: several values, not a number (:func:`railjax.common.checks.check_number`),
+            or a speed :func:`check_speeds_kmh` refuses.
+    """
+    v = check_number(speed_kmh, name, unit="km/h", finite=False, hint=hint)
+    return float(check_speeds_kmh(v, name=name)[0])
