@@ -30,8 +30,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from railjax.common.checks import check_numbers, describe
+
 # Defined in railjax.common.errors with the other input errors; importable from here as before.
-from railjax.common.errors import ParameterError
+from railjax.common.errors import ConfigError, ParameterError
 
 
 def _group(cls):
@@ -331,11 +333,41 @@ def from_dict(values: Mapping[str, float], *, validate: bool = True) -> VehicleP
     return params
 
 
+ONE_CAR_HINT = "several parameter sets run as a design: vary={name: values} (railjax.sweep)"
+"""Where parameter sets go when one car is expected (ends the batched-parameters messages)."""
+
+
+def check_one_car(params, name: str = "params") -> VehicleParams:
+    """Refuse anything but one concrete car: a :class:`VehicleParams` of scalar values.
+
+    Raises:
+        ParameterError: not a :class:`VehicleParams` (a dict, a track, a preset name...), or a
+            batched one (e.g. from :func:`with_values` with an array), naming the first value
+            with a batch axis.
+    """
+    if not isinstance(params, VehicleParams):
+        hint = "; load one with railjax.load_preset(...)" if isinstance(params, str | dict) else ""
+        raise ParameterError(
+            f"{name} must be a VehicleParams (railjax.load_preset()), got {describe(params)}{hint}"
+        )
+    for g in GROUPS:
+        group = getattr(params, g)
+        for f in dataclasses.fields(group):
+            shape = np.shape(getattr(group, f.name))
+            if shape != ():
+                raise ParameterError(
+                    f"{name} must be one car, but parameter {f.name} holds values of shape "
+                    f"{shape}; {ONE_CAR_HINT}"
+                )
+    return params
+
+
 def validate_params(params: VehicleParams) -> VehicleParams:
     """Check a concrete parameter set; raise :class:`ParameterError` naming the first bad value.
 
-    Every value must be finite. Refused are only values that are unphysical or that the model
-    cannot mean, each message giving the reason; wide parameter studies stay possible:
+    ``params`` must be one car (:func:`check_one_car`), every value finite. Refused are only
+    values that are unphysical or that the model cannot mean, each message giving the reason;
+    wide parameter studies stay possible:
 
     * ``m_c >= 1000`` kg: a railway carbody weighs tonnes (a value in tonnes is caught);
     * ``m_b, m_w`` and every inertia ``J_*`` > 0: a body needs a mass;
@@ -352,34 +384,89 @@ def validate_params(params: VehicleParams) -> VehicleParams:
       ``0 < A <= 1``, ``0 <= B <= 100`` s/m;
     * track: flange play ``0 < clearance <= 0.1`` m, ``0 < flange_smoothing <= 0.01`` m.
     """
+    check_one_car(params)
     for name, value in to_dict(params).items():
         check_value(name, value)
     return params
 
 
+def _check_entries(name: str, value) -> None:
+    """:func:`check_value` on every entry of a concrete array of values, naming the entry."""
+    a = np.asarray(value, dtype=float)
+    rule = _RULES[name]
+    with np.errstate(invalid="ignore"):
+        low = a >= rule.low if rule.low_incl else a > rule.low
+        high = a <= rule.high if rule.high_incl else a < rule.high
+    bad = np.flatnonzero(~(np.isfinite(a) & low & high))
+    if bad.size:
+        i = np.unravel_index(int(bad[0]), a.shape)
+        if a.ndim == 0:
+            check_value(name, float(a))
+        try:
+            check_value(name, float(a[i]))
+        except ParameterError as exc:
+            where = i[0] if len(i) == 1 else i
+            raise ParameterError(f"{exc} (entry {where} of values shaped {a.shape})") from None
+
+
+def parameter_value(name: str, value) -> float:
+    """One concrete value of parameter ``name`` as a float (as :func:`load_preset` takes it).
+
+    Raises:
+        ParameterError: a string, bool or ``None`` (not a number), or several values.
+    """
+    if np.ndim(value) != 0 or isinstance(value, list | tuple):
+        raise ParameterError(
+            f"parameter {name} takes one value [{UNITS[name]}], got {describe(value)}; "
+            "several cars: with_values(params, name=array) or vary= (railjax.sweep)"
+        )
+    try:
+        return float(check_numbers(value, f"parameter {name}"))
+    except ConfigError:
+        raise ParameterError(
+            f"parameter {name}: {value!r} is not a number [{UNITS[name]}]"
+        ) from None
+
+
 def with_values(params: VehicleParams, **values: Any) -> VehicleParams:
     """Return a copy with parameters replaced by name (SI). Values may be arrays or tracers.
 
-    Concrete values are validated; traced ones (inside ``jit``/``grad``) are passed through.
+    Concrete values are validated, every entry of an array (the message names the first bad
+    one); traced ones (inside ``jit``/``grad``) are passed through.
+
+    Raises:
+        ParameterError: ``params`` not a :class:`VehicleParams`, an unknown name, a value that is
+            not numbers (a string, a bool, ``None``, an empty array) or an invalid value.
     """
+    if not isinstance(params, VehicleParams):
+        raise ParameterError(
+            f"params must be a VehicleParams (railjax.load_preset()), got {describe(params)}"
+        )
     names = parameter_names()
     unknown = sorted(set(values) - set(names))
     if unknown:
         raise ParameterError(unknown_parameters_message(unknown))
     by_group: dict[str, dict[str, Any]] = {}
     for n, v in values.items():
-        try:
-            if isinstance(v, bool | str | bytes | None):
-                raise TypeError
-            by_group.setdefault(names[n], {})[n] = jnp.asarray(v, dtype=jnp.float64)
-        except (TypeError, ValueError):
-            raise ParameterError(f"parameter {n}: {v!r} is not a number [{UNITS[n]}]") from None
+        if not isinstance(v, jax.core.Tracer):
+            try:
+                v = check_numbers(v, f"parameter {n}")
+            except ConfigError:
+                raise ParameterError(f"parameter {n}: {v!r} is not a number [{UNITS[n]}]") from None
+            if v.size == 0:
+                raise ParameterError(f"parameter {n}: an empty array holds no value [{UNITS[n]}]")
+        by_group.setdefault(names[n], {})[n] = jnp.asarray(v, dtype=jnp.float64)
     new = params
     for g, repl in by_group.items():
         new = dataclasses.replace(new, **{g: dataclasses.replace(getattr(new, g), **repl)})
-    concrete = all(not isinstance(v, jax.core.Tracer) for v in jax.tree_util.tree_leaves(new))
-    if concrete and all(np.ndim(v) == 0 for v in jax.tree_util.tree_leaves(new)):
-        validate_params(new)
+    leaves = jax.tree_util.tree_leaves(new)
+    if all(not isinstance(v, jax.core.Tracer) for v in leaves):
+        if all(np.ndim(v) == 0 for v in leaves):
+            validate_params(new)
+        else:  # a batch of cars: every entry of every value
+            for g in GROUPS:
+                for f in dataclasses.fields(GROUPS[g]):
+                    _check_entries(f.name, getattr(getattr(new, g), f.name))
     return new
 
 

@@ -10,10 +10,13 @@ from __future__ import annotations
 import difflib
 import json
 import math
+import os
 from collections.abc import Mapping
 from importlib import resources
 from pathlib import Path
 from typing import Any
+
+from railjax.common.checks import describe
 
 # Defined in railjax.common.errors with the other input errors; importable from here as before.
 from railjax.common.errors import ParameterError, PresetError
@@ -24,6 +27,7 @@ from railjax.model.params import (
     check_value,
     from_dict,
     parameter_names,
+    parameter_value,
     to_dict,
     unknown_parameters_message,
 )
@@ -284,18 +288,21 @@ def load_preset(name_or_path: str | Path = "dumitriu2016", **overrides: float) -
             or binary, empty, not JSON, no ``"parameters"`` object, an unknown, missing or
             repeated parameter, a unit mismatch, a value that is not a number or is refused by
             :func:`validate_params`.
-        ParameterError: an unknown or invalid override.
+        ParameterError: an unknown or invalid override (one number each: strings, bools and
+            sequences are refused).
     """
+    if not isinstance(name_or_path, str | os.PathLike):
+        raise PresetError(
+            describe(name_or_path),
+            "name_or_path must be a preset name such as 'dumitriu2016' or a path to a preset file",
+        )
     entries = _preset_document(name_or_path)
     values = {n: float(e["value"]) for n, e in entries.items()}
     unknown = sorted(set(overrides) - set(values))
     if unknown:
         raise ParameterError(unknown_parameters_message(unknown))
     for n, v in overrides.items():
-        try:
-            values[n] = float(v)
-        except (TypeError, ValueError):
-            raise ParameterError(f"parameter {n}: {v!r} is not a number [{UNITS[n]}]") from None
+        values[n] = parameter_value(n, v)
     return from_dict(values)
 
 
