@@ -27,18 +27,19 @@ from railjax.analysis.modes import (
     spectrum_at,
     spectrum_si,
 )
+from railjax.common.checks import check_number
 from railjax.common.errors import ConfigError
 from railjax.common.units import (
     SPEED_MAX_KMH,
     SPEED_MIN_KMH,
-    check_speeds_kmh,
+    check_speed_kmh,
     kmh_to_ms,
     ms_to_kmh,
 )
 from railjax.model.dynamics import PreparedModel, prepare
 from railjax.model.linearise import KALKER, jacobian_si
-from railjax.model.options import ModelOptions
-from railjax.model.params import UNITS, VehicleParams
+from railjax.model.options import ModelOptions, check_options
+from railjax.model.params import UNITS, VehicleParams, validate_params
 from railjax.model.vary import (
     ParameterDesign,
     nest_by_design,
@@ -85,12 +86,23 @@ class CriticalSpeed:
     margin: float
 
 
-def _check_search_range(v_min_kmh, v_max_kmh) -> None:
-    check_speeds_kmh([v_min_kmh, v_max_kmh], name="critical-speed search range")
+def _check_search_range(v_min_kmh, v_max_kmh) -> tuple[float, float]:
+    v_min_kmh = check_speed_kmh(v_min_kmh, name="v_min_kmh")
+    v_max_kmh = check_speed_kmh(v_max_kmh, name="v_max_kmh")
     if not v_min_kmh < v_max_kmh:
         raise ConfigError(
             f"critical-speed search needs v_min_kmh < v_max_kmh, got {v_min_kmh:g}, {v_max_kmh:g}"
         )
+    return v_min_kmh, v_max_kmh
+
+
+def _check_search(v_min_kmh, v_max_kmh, n_grid, tol_kmh) -> tuple[float, float, int, float]:
+    """The search range and resolution as numbers (one rule for the single and batched search)."""
+    v_min_kmh, v_max_kmh = _check_search_range(v_min_kmh, v_max_kmh)
+    if isinstance(n_grid, bool) or not isinstance(n_grid, int | np.integer) or n_grid < 2:
+        raise ConfigError(f"critical-speed search needs a whole number n_grid >= 2, got {n_grid!r}")
+    tol_kmh = check_number(tol_kmh, "tol_kmh", unit="km/h", positive=True)
+    return v_min_kmh, v_max_kmh, int(n_grid), tol_kmh
 
 
 def _scan(model, grid, options) -> np.ndarray:
@@ -138,12 +150,15 @@ def find_critical_speed(
         options: static model choices (linear Kalker by default).
 
     Raises:
-        railjax.ConfigError: a search bound outside the accepted speeds, or
-            ``v_min_kmh >= v_max_kmh``.
+        railjax.ConfigError: a search bound that is not one accepted speed, or
+            ``v_min_kmh >= v_max_kmh``; ``n_grid < 2``, ``tol_kmh <= 0``.
+        railjax.ParameterError: ``params`` not one valid car.
     """
-    _check_search_range(v_min_kmh, v_max_kmh)
+    validate_params(params)
+    check_options(options)
+    v_min_kmh, v_max_kmh, n_grid, tol_kmh = _check_search(v_min_kmh, v_max_kmh, n_grid, tol_kmh)
     v_min, v_max, tol = kmh_to_ms(v_min_kmh), kmh_to_ms(v_max_kmh), kmh_to_ms(tol_kmh)
-    grid = np.linspace(v_min, v_max, int(n_grid))
+    grid = np.linspace(v_min, v_max, n_grid)
     model = prepare(params)
     g = _scan(model, grid, options)
     above = np.flatnonzero(g >= 0)
@@ -435,12 +450,10 @@ def critical_speed_map(
         >>> cm.speed_kmh.shape, bool(cm.speed_kmh[0] > cm.speed_kmh[1])
         ((2,), True)
     """
-    _check_search_range(v_min_kmh, v_max_kmh)
-    if int(n_grid) < 2 or not tol_kmh > 0:
-        raise ConfigError("critical-speed search needs n_grid >= 2 and tol_kmh > 0")
+    v_min_kmh, v_max_kmh, n_grid, tol_kmh = _check_search(v_min_kmh, v_max_kmh, n_grid, tol_kmh)
     design, stacked = _stacked_sets(params, vary)
-    grid = np.linspace(kmh_to_ms(v_min_kmh), kmh_to_ms(v_max_kmh), int(n_grid))
-    tol = jnp.asarray(kmh_to_ms(float(tol_kmh)), dtype=jnp.float64)
+    grid = np.linspace(kmh_to_ms(v_min_kmh), kmh_to_ms(v_max_kmh), n_grid)
+    tol = jnp.asarray(kmh_to_ms(tol_kmh), dtype=jnp.float64)
     out = _critical_speed_map_jit(stacked, jnp.asarray(grid), tol, options)
     speed, found, unstable, margin = (np.asarray(a) for a in out)
     spec = jax.tree_util.tree_map(
@@ -563,7 +576,7 @@ def modes_map(
         >>> mm.damping_ratio.shape
         (2,)
     """
-    (v,) = check_speeds_kmh(speed_kmh)
+    v = check_speed_kmh(speed_kmh)
     design, stacked = _stacked_sets(params, vary)
     speeds = jnp.asarray(np.full(design.n_sets, kmh_to_ms(float(v))))  # as the map's: not weak
     spec = jax.tree_util.tree_map(np.asarray, _spectra_over_sets_jit(stacked, speeds, options))

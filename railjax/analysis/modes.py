@@ -74,14 +74,15 @@ import jax.numpy as jnp
 import numpy as np
 
 from railjax.common.units import (
+    check_speed_kmh,
     check_speeds_kmh,
     kmh_to_ms,
 )
 from railjax.model import conventions as cv
 from railjax.model.dynamics import PreparedModel, prepare
 from railjax.model.linearise import KALKER, jacobian_si
-from railjax.model.options import ModelOptions
-from railjax.model.params import VehicleParams
+from railjax.model.options import ModelOptions, check_options
+from railjax.model.params import VehicleParams, validate_params
 
 # Body kind and DOF kind of each of the 21 DOFs (order of conventions.DOF_LABELS).
 _BODY_KIND = ("carbody",) * 3 + ("bogie",) * 6 + ("wheelset",) * 12
@@ -172,8 +173,12 @@ def spectra(params: VehicleParams, speeds_kmh, options: ModelOptions = KALKER) -
         numpy arrays: ``eigenvalues (n, 38)``, ``shares (n, 38, 21)``, ``sway (n, 38)``.
 
     Raises:
-        railjax.ConfigError: a speed outside the accepted range, or none at all.
+        railjax.ConfigError: a speed outside the accepted range, or none at all; ``options`` not
+            a :class:`ModelOptions`.
+        railjax.ParameterError: ``params`` not one valid car.
     """
+    validate_params(params)
+    check_options(options)
     speeds = kmh_to_ms(check_speeds_kmh(speeds_kmh, name="speeds_kmh"))
     out = _spectra_jit(prepare(params), jnp.asarray(speeds), options)
     return jax.tree_util.tree_map(np.asarray, out)
@@ -323,7 +328,9 @@ def modes(params: VehicleParams, speed_kmh: float, options: ModelOptions = KALKE
     """Modes of the car linearised at ``speed_kmh`` [km/h], sorted by damped frequency.
 
     Raises:
-        railjax.ConfigError: speed outside the accepted range (see :func:`spectra`).
+        railjax.ConfigError: not one number, or a speed outside the accepted range (see
+            :func:`spectra`); several speeds go to :func:`modes_vs_speed`.
+        railjax.ParameterError: ``params`` not one valid car.
 
     Example:
         >>> import railjax; _ = railjax.configure()
@@ -331,7 +338,11 @@ def modes(params: VehicleParams, speed_kmh: float, options: ModelOptions = KALKE
         >>> ms.speed_kmh, ms.stable
         (100.0, True)
     """
-    return modes_vs_speed(params, [speed_kmh], options).mode_sets[0]
+    v = check_speed_kmh(speed_kmh, hint=SEVERAL_SPEEDS_HINT)
+    return modes_vs_speed(params, [v], options).mode_sets[0]
+
+
+SEVERAL_SPEEDS_HINT = "several speeds: railjax.analysis.modes.modes_vs_speed(params, speeds_kmh)"
 
 
 @dataclasses.dataclass(frozen=True)

@@ -8,6 +8,8 @@ from __future__ import annotations
 import dataclasses
 from typing import Literal
 
+from railjax.common.errors import ConfigError
+
 CreepLawName = Literal["polach", "kalker"]
 FlangeName = Literal["exact", "smooth"]
 
@@ -52,3 +54,17 @@ class ModelOptions:
             raise ValueError("flange_roll_sign must be 'consistent' or 'printed'")
         if not (isinstance(self.normal_load_passes, int) and self.normal_load_passes >= 0):
             raise ValueError("normal_load_passes must be a non-negative integer")
+
+
+def check_options(options, name: str = "options") -> ModelOptions:
+    """Refuse anything but a :class:`ModelOptions` (a string such as ``"polach"`` included).
+
+    Raises:
+        railjax.ConfigError: naming ``name``.
+    """
+    if not isinstance(options, ModelOptions):
+        raise ConfigError(
+            f"{name} must be a ModelOptions (e.g. railjax.ModelOptions(creep_law='kalker')), "
+            f"got {type(options).__name__}"
+        )
+    return options

@@ -53,6 +53,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from railjax.common import resources
+from railjax.common.checks import check_flag, check_key, check_number
 from railjax.model.interp import hermite_uniform
 from railjax.model.spectrum import (
     A_HIGH,
@@ -207,13 +208,15 @@ def validate_track_config(
     taper_m: float = 20.0,
     lambda_min_m: float = 1.0,
     lambda_max_m: float = 120.0,
-) -> None:
+) -> tuple[float, float, float, float, float]:
     """Check a sampler configuration (static Python floats); raise :class:`TrackError` if bad.
 
     Rules: all values finite; ``length_m > 0``; ``dx_m > 0``; ``0 < lambda_min_m < lambda_max_m``;
     the synthesised band overlaps D1 (3-25 m), which the scaling uses; ``dx_m <= lambda_min_m/4``
     (four steps per shortest wavelength); ``0 <= taper_m < length_m``; and a stationary part
     ``length_m - taper_m >= 50 m`` (two of the longest D1 wavelengths) to measure the level on.
+    Each value is one number (:func:`railjax.common.checks.check_number`: no string, bool or
+    sequence); returned as floats in the order of the arguments.
     """
     names = {
         "length_m": length_m,
@@ -222,13 +225,9 @@ def validate_track_config(
         "lambda_min_m": lambda_min_m,
         "lambda_max_m": lambda_max_m,
     }
-    for name, value in names.items():
-        try:
-            v = float(value)
-        except (TypeError, ValueError):
-            raise TrackError(f"{name} must be a number [m], got {value!r}") from None
-        if not math.isfinite(v):
-            raise TrackError(f"{name} must be finite [m], got {v}")
+    length_m, dx_m, taper_m, lambda_min_m, lambda_max_m = (
+        check_number(v, n, unit="m", error=TrackError) for n, v in names.items()
+    )
     if length_m <= 0.0:
         raise TrackError(f"track length must be positive, got {length_m:g} m")
     if dx_m <= 0.0:
@@ -259,6 +258,7 @@ def validate_track_config(
             f"stationary part {length_m - taper_m:g} m (length minus taper) is too short; "
             f"need at least {2.0 * D1_BAND_M[1]:g} m to measure the D1 level"
         )
+    return length_m, dx_m, taper_m, lambda_min_m, lambda_max_m
 
 
 def _grid_sizes(length_m: float, dx_m: float) -> tuple[int, int]:
@@ -331,16 +331,20 @@ def sample_alignment(
         >>> round(float(band_sigma(tr.stationary_values(), 0.25)) * 1e3, 6)
         1.1
     """
-    validate_track_config(
+    check_key(key, error=TrackError)
+    length_m, dx_m, taper_m, lambda_min_m, lambda_max_m = validate_track_config(
         length_m=length_m,
         dx_m=dx_m,
         taper_m=taper_m,
         lambda_min_m=lambda_min_m,
         lambda_max_m=lambda_max_m,
     )
+    check_flag(gaussian, "gaussian", error=TrackError)
+    A = check_number(A, "A", unit="m rad", error=TrackError, positive=True)
     if sigma_m is not None and not isinstance(sigma_m, jax.core.Tracer):
-        s = np.asarray(sigma_m, dtype=float)
-        if not np.all(np.isfinite(s) & (s > 0.0)):
+        s = check_number(sigma_m, "sigma_m", unit="m", error=TrackError, finite=False,
+                         hint="vmap over the levels for several")  # fmt: skip
+        if not (math.isfinite(s) and s > 0.0):
             raise TrackError(f"target sigma must be finite and positive [m], got {sigma_m!r}")
     # Before the first array: a grid too large for this machine is refused, not allocated.
     resources.check(resources.track_estimate(length_m, dx_m))

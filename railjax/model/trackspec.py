@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 
-from railjax.common.errors import ConfigError
+from railjax.common.checks import check_flag, check_number
+from railjax.common.errors import ConfigError, TrackError
 
 
 @dataclasses.dataclass(frozen=True)
@@ -12,6 +13,8 @@ class TrackSpec:
     """How the tracks of a sweep are synthesised from seeds (static; see ``sample_alignment``).
 
     The length is not part of the spec: it follows from the run (:attr:`RunPlan.track_length_m`).
+    Each length is one number (stored as a float) and ``gaussian`` a bool, refused otherwise
+    with a :class:`TrackError`; the values are checked against the run by :meth:`validate`.
 
     Attributes:
         dx_m: grid step [m].
@@ -27,6 +30,16 @@ class TrackSpec:
     lambda_min_m: float = 1.0
     lambda_max_m: float = 120.0
     gaussian: bool = False
+
+    def __post_init__(self):
+        # The kind of each field, here: the spec is a static (hashed) argument of compiled
+        # programs, so a list or an array in it would fail inside jit. The values' rules depend
+        # on the run's length and lead-in: :meth:`validate`.
+        for name in ("dx_m", "taper_m", "lambda_min_m", "lambda_max_m"):
+            v = check_number(getattr(self, name), f"TrackSpec.{name}", unit="m", error=TrackError,
+                             finite=False)  # fmt: skip
+            object.__setattr__(self, name, v)
+        check_flag(self.gaussian, "TrackSpec.gaussian", error=TrackError)
 
     def validate(self, length_m: float, lead_in_m: float) -> None:
         """Raise :class:`railjax.model.spectrum.TrackError`/:class:`ConfigError` for a bad spec."""

@@ -26,6 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from railjax.common.checks import check_numbers
 from railjax.common.errors import ConfigError
 from railjax.model.params import (
     UNITS,
@@ -91,12 +92,7 @@ def _check_name(name) -> str:
 
 
 def _check_values(name: str, values) -> np.ndarray:
-    if isinstance(values, str):
-        raise ConfigError(f"vary {name}: values must be numbers [{UNITS[name]}], got {values!r}")
-    try:
-        v = np.atleast_1d(np.asarray(values, dtype=float))
-    except (TypeError, ValueError):
-        raise ConfigError(f"vary {name}: values must be numbers [{UNITS[name]}]") from None
+    v = np.atleast_1d(check_numbers(values, f"vary {name}: values", unit=UNITS[name]))
     if v.ndim != 1 or v.size == 0:
         raise ConfigError(f"vary {name}: give a non-empty 1-D sequence of values")
     if not np.all(np.isfinite(v)):

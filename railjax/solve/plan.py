@@ -30,14 +30,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import numbers
 
 import numpy as np
 
 from railjax.common import resources
+from railjax.common.checks import check_flag, check_number
 from railjax.common.errors import ConfigError
 from railjax.common.units import check_speeds_kmh, kmh_to_ms
-from railjax.model.options import ModelOptions
+from railjax.model.options import ModelOptions, check_options
 from railjax.model.params import VehicleParams, validate_params
 from railjax.solve.step import default_step_m, stable_step_m
 
@@ -55,6 +55,9 @@ MIN_EVALUATED_STEPS = 10
 @dataclasses.dataclass(frozen=True)
 class RunConfig:
     """What one run (or every member of a sweep) is asked to do; SI units.
+
+    Each length and rate is one number (an int, float, NumPy scalar or 0-d array, stored as a
+    float); anything else is refused with a :class:`ConfigError` naming the field.
 
     Attributes:
         length_m: evaluated length of track [m] after the lead-in (> 0).
@@ -89,41 +92,27 @@ class RunConfig:
     integrator: str = "rk4"
 
     def __post_init__(self):
-        _positive("length_m", self.length_m)
-        _non_negative("lead_in_m", self.lead_in_m)
-        for name in ("step_m", "save_spacing_m", "save_rate_hz"):
-            if getattr(self, name) is not None:
-                _positive(name, getattr(self, name))
+        # One number each (NumPy scalars and 0-d arrays too), kept as a float: the config is
+        # hashable and compares by value whatever kind of number it was given.
+        lengths = {"length_m": {"positive": True}, "lead_in_m": {"non_negative": True}}
+        lengths |= {n: {"positive": True, "allow_none": True}
+                    for n in ("step_m", "save_spacing_m", "save_rate_hz")}  # fmt: skip
+        for name, rule in lengths.items():
+            object.__setattr__(self, name, check_number(getattr(self, name), name, **rule))
         if self.save_spacing_m is not None and self.save_rate_hz is not None:
             raise ConfigError("give save_spacing_m or save_rate_hz, not both")
-        if not isinstance(self.options, ModelOptions):
-            raise ConfigError(f"options must be a ModelOptions, got {type(self.options).__name__}")
-        if self.integrator not in INTEGRATORS:
+        check_options(self.options)
+        if not isinstance(self.integrator, str) or self.integrator not in INTEGRATORS:
             raise ConfigError(
                 f"integrator must be one of {', '.join(INTEGRATORS)}, got {self.integrator!r}"
             )
         for name in ("include_gravity", "assess"):
-            if not isinstance(getattr(self, name), bool | np.bool_):
-                raise ConfigError(f"{name} must be True or False, got {getattr(self, name)!r}")
+            check_flag(getattr(self, name), name)
 
     @property
     def saves(self) -> bool:
         """Whether runs return time series."""
         return self.save_spacing_m is not None or self.save_rate_hz is not None
-
-
-def _positive(name: str, value) -> None:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
-        raise ConfigError(f"{name} must be a finite number, got {value!r}")
-    if value <= 0:
-        raise ConfigError(f"{name} must be positive, got {value:g}")
-
-
-def _non_negative(name: str, value) -> None:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
-        raise ConfigError(f"{name} must be a finite number, got {value!r}")
-    if value < 0:
-        raise ConfigError(f"{name} must be non-negative, got {value:g}")
 
 
 @dataclasses.dataclass(frozen=True)

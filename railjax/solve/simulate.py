@@ -20,9 +20,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from railjax.common import resources
+from railjax.common.checks import check_array, describe
 from railjax.common.errors import ConfigError
 from railjax.common.precision import require_float64
-from railjax.common.units import check_speeds_kmh
+from railjax.common.units import check_speed_kmh, check_speeds_kmh
 from railjax.model import conventions as cv
 from railjax.model.dynamics import PreparedModel, prepare
 from railjax.model.params import VehicleParams
@@ -116,10 +117,11 @@ def simulate(
     Args:
         params: vehicle parameters.
         track: alignment; must cover the lead-in plus the evaluated length (raises otherwise).
-        speed_kmh: speed [km/h].
+        speed_kmh: speed [km/h], one number (several speeds: :func:`railjax.solve.sweep.sweep`).
         config: the run (:class:`railjax.solve.plan.RunConfig`); default: lead-in 100 m, series
             every :data:`DEFAULT_SAVE_SPACING_M`.
-        initial_state: (38,) start state; default centred at rest.
+        initial_state: (38,) start state (finite numbers: a list, NumPy or JAX array); default
+            centred at rest.
         **settings: :class:`RunConfig` fields replacing those of ``config``, e.g.
             ``length_m=500.0``, ``save_spacing_m=None`` (metrics only), ``save_rate_hz=100.0``,
             ``assess=True`` (comfort and running behaviour in ``metrics.assessment``, the
@@ -129,8 +131,10 @@ def simulate(
         A :class:`SimulationResult`; its ``metrics.status`` says ok, flange contact or diverged.
 
     Raises:
-        ConfigError: bad arguments, or (:class:`railjax.common.errors.ResourceError`) series or
+        ConfigError: bad arguments (several speeds, a track that is not one :class:`Track`...),
+            or (:class:`railjax.common.errors.ResourceError`) series or
             steps beyond the limits of :mod:`railjax.common.resources`, checked before the run.
+        railjax.common.errors.ParameterError: ``params`` not one valid car.
 
     Example:
         >>> import jax, railjax
@@ -143,20 +147,52 @@ def simulate(
     """
     require_float64()
     config = config_with(config, settings, RunConfig(save_spacing_m=DEFAULT_SAVE_SPACING_M))
-    plan = make_plan(config, params, speed_kmh)
+    v = check_speed_kmh(speed_kmh, hint=SEVERAL_SPEEDS_HINT)
+    plan = make_plan(config, params, [v])
+    check_one_track(track)
     check_track_covers(track, plan)
     nodes = int(np.size(track.values))
     resources.check_run(plan, what="simulate", n_members=1, chunk=1, given_track_nodes=nodes,
                         keep_series=False)  # fmt: skip
     # Always an array: None and an array are different pytrees, hence different programs.
-    y0 = jnp.zeros(cv.N_STATE) if initial_state is None else jnp.asarray(initial_state, jnp.float64)
-    if y0.shape != (cv.N_STATE,):
-        raise ConfigError(f"initial_state must have shape ({cv.N_STATE},), got {y0.shape}")
-    speed = jnp.asarray(float(check_speeds_kmh(speed_kmh)[0]))
-    f_h = hunting_band_centres(params, [float(speed)], plan)[0]
+    if initial_state is None:
+        y0 = jnp.zeros(cv.N_STATE)
+    else:
+        y0 = jnp.asarray(check_array(initial_state, "initial_state", shape=(cv.N_STATE,)))
+    speed = jnp.asarray(v)
+    f_h = hunting_band_centres(params, [v], plan)[0]
     metrics, series = _integrate_jit(plan, prepare(params), track, speed, y0, f_h)
     metrics, series = jax.tree_util.tree_map(np.asarray, (metrics, series))
-    return SimulationResult(metrics=metrics, series=series, plan=plan, speed_kmh=float(speed))
+    return SimulationResult(metrics=metrics, series=series, plan=plan, speed_kmh=v)
+
+
+SEVERAL_SPEEDS_HINT = "several speeds run through railjax.sweep(params, speeds_kmh=[...])"
+"""Where several speeds go when :func:`simulate` is given them."""
+
+
+def check_one_track(track, name: str = "track") -> None:
+    """Refuse anything but one concrete :class:`Track` (not a batch, a spec or an array).
+
+    Raises:
+        ConfigError: naming ``name`` and where the value given belongs instead.
+    """
+    if isinstance(track, TrackSpec):
+        raise ConfigError(
+            f"{name} must be a Track (railjax.sample_alignment(...)), got a TrackSpec: a "
+            "TrackSpec says how railjax.sweep synthesises its tracks"
+        )
+    if not isinstance(track, Track):
+        raise ConfigError(
+            f"{name} must be a Track (railjax.sample_alignment(...), or "
+            "railjax.model.track.track_from_samples(distance_m, alignment_m, dx_m=...) for "
+            f"measured samples), got {describe(track)}"
+        )
+    shape = np.shape(track.values)
+    if len(shape) != 1:
+        raise ConfigError(
+            f"{name} must be one track, got a batch of {shape[:-1]} tracks of {shape[-1]} nodes: "
+            "batches run through railjax.solve.simulate.simulate_many"
+        )
 
 
 def hunting_band_centres(params: VehicleParams, speeds_kmh, plan: RunPlan) -> np.ndarray:

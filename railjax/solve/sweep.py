@@ -25,12 +25,12 @@ import jax
 import numpy as np
 
 from railjax.common import resources
-from railjax.common.checks import check_seeds
+from railjax.common.checks import check_flag, check_number, check_numbers, check_seeds
 from railjax.common.errors import ConfigError
 from railjax.common.precision import require_float64
 from railjax.common.units import check_speeds_kmh
 from railjax.model.dynamics import prepare
-from railjax.model.params import VehicleParams
+from railjax.model.params import VehicleParams, check_one_car
 from railjax.model.spectrum import quality_sigma
 from railjax.model.trackspec import TrackSpec
 from railjax.model.vary import ParameterDesign, parameter_design, parameter_sets, stack_sets
@@ -96,7 +96,7 @@ class SweepResult:
 def _levels(qualities, vmax_kmh, sigmas_m) -> tuple[np.ndarray, tuple[str, ...]]:
     """D1-band sigmas [m] and their labels, from quality names or explicit sigmas."""
     if sigmas_m is not None:
-        sig = np.atleast_1d(np.asarray(sigmas_m, dtype=float))
+        sig = np.atleast_1d(check_numbers(sigmas_m, "sigmas_m", unit="m"))
         if sig.ndim != 1 or sig.size == 0 or np.any(~np.isfinite(sig)) or np.any(sig <= 0):
             raise ConfigError("sigmas_m must be a non-empty sequence of positive numbers [m]")
         return sig, tuple(f"sigma={s * 1e3:g}mm" for s in sig)
@@ -201,8 +201,8 @@ def sweep(
     """Monte Carlo sweep over [parameter sets x] track qualities x speeds x seeds, one program.
 
     Args:
-        params: vehicle parameters.
-        speeds_kmh: speeds [km/h].
+        params: vehicle parameters, one car (several: ``vary``).
+        speeds_kmh: speeds [km/h] (a sequence; one number is one speed).
         qualities: UIC 518 levels (``"QN1"``, ``"QN2"``) for the speed class ``vmax_kmh``.
         vmax_kmh: the vehicle's maximum speed [km/h], which selects the level's sigma.
         sigmas_m: explicit D1-band standard deviations [m] instead of ``qualities``.
@@ -253,15 +253,19 @@ def sweep(
             the work limit (:mod:`railjax.common.resources`), before any member array is built.
     """
     require_float64()
+    check_one_car(params)
     config = config_with(config, settings, RunConfig())
     if not isinstance(track, TrackSpec):
         raise ConfigError(f"track must be a TrackSpec, got {type(track).__name__}")
+    vmax_kmh = check_number(vmax_kmh, "vmax_kmh", unit="km/h", finite=False)  # kind; range: UIC 518
     sig, labels = _levels(qualities, vmax_kmh, sigmas_m)
     n_seeds = _count("n_seeds", n_seeds)
     if chunk_size is not None:
         chunk_size = _count("chunk_size", chunk_size)
     seed0, n_seeds = check_seeds(seed0, n_seeds)
-    speeds = check_speeds_kmh(speeds_kmh)
+    speeds = check_speeds_kmh(speeds_kmh, name="speeds_kmh")
+    progress = check_flag(progress, "progress")
+    keep_checkpoint = check_flag(keep_checkpoint, "keep_checkpoint")
     for name, flag in (("group_speeds", group_speeds), ("distribute", distribute)):
         if flag not in (None, True, False):
             raise ConfigError(f"{name} must be None, True or False, got {flag!r}")
