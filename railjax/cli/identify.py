@@ -133,7 +133,7 @@ def run(args) -> int:
     from railjax.model.trackspec import TrackSpec
     from railjax.solve.plan import RunConfig
     from railjax.studies.identification import check_identification, check_unknowns
-    from railjax.studies.identify import identify
+    from railjax.studies.identify import check_band_grid, identify
 
     _check_args(args)
     grid = _band_grid(args.band_grid)
@@ -148,12 +148,8 @@ def run(args) -> int:
         settings = dict(bounds=parse_bounds(args.bounds), n_seeds=args.seeds, seed0=args.seed0,
                         length_m=args.length_m, lead_in_m=args.lead_in_m,
                         options=options)  # fmt: skip
-        if grid is not None:  # every band of the grid must be a valid synthesis before any run
-            for lmin in grid[0]:
-                for lmax in grid[1]:
-                    TrackSpec(lambda_min_m=lmin, lambda_max_m=lmax).validate(
-                        args.length_m + args.lead_in_m, args.lead_in_m
-                    )
+        # Every band of the grid must be a valid synthesis before any run (as identify checks).
+        check_band_grid(grid, TrackSpec(), args.length_m, args.lead_in_m)
         log(
             f"identify: {', '.join(args.params or ['(default unknowns)'])} on {args.seeds} QN2 "
             f"seeds x 100/200 km/h x {args.length_m:g} m, {args.creep_law} creep"

@@ -50,7 +50,7 @@ from railjax.analysis import modes as modes_mod
 from railjax.analysis.modes import hunting_mode_frequency
 from railjax.analysis.stats import percentile
 from railjax.common import resources
-from railjax.common.checks import check_seeds
+from railjax.common.checks import check_number, check_pair, check_seeds
 from railjax.common.errors import ConfigError
 from railjax.common.precision import require_float64
 from railjax.model import linearise
@@ -62,6 +62,7 @@ from railjax.model.params import (
     parameter_names,
     to_dict,
     unknown_parameters_message,
+    validate_params,
     with_values,
 )
 from railjax.model.spectrum import quality_sigma
@@ -357,7 +358,7 @@ def check_unknowns(names, bounds=None) -> tuple[tuple[str, ...], dict[str, tuple
     box = {}
     for n in names:
         if n in bounds:
-            lo, hi = (float(x) for x in bounds[n])
+            lo, hi = check_pair(bounds[n], f"bounds of {n}")
         elif n in UNKNOWNS:
             lo, hi = UNKNOWNS[n].lo, UNKNOWNS[n].hi
         else:
@@ -372,10 +373,13 @@ def _start(params: VehicleParams, names, box, start) -> list[float]:
     """Starting values: the given ones, else the car's (1 for the scale), moved inside the box."""
     current = to_dict(params) | {"alignment_scale": 1.0}
     start = dict(start or {})
+    stray = sorted(set(start) - set(names))
+    if stray:
+        raise ConfigError(f"start given for parameter(s) not identified: {', '.join(stray)}")
     out = []
     for n in names:
         lo, hi = box[n]
-        v = float(start.get(n, current[n]))
+        v = check_number(start[n], f"start of {n}") if n in start else float(current[n])
         margin = (hi / lo) ** 0.05
         out.append(min(max(v, lo * margin), hi / margin))  # inside: sigmoid(z) finite
     return out
@@ -445,6 +449,9 @@ def identification_problem(
     require_float64()
     from railjax.studies.optimize import check_count
 
+    validate_params(params)
+    if not isinstance(track, TrackSpec):
+        raise ConfigError(f"track must be a TrackSpec, got {type(track).__name__}")
     n_seeds = check_count("n_seeds", n_seeds)
     if n_seeds < 3:
         raise ConfigError(f"n_seeds must be at least 3 (a median and its spread), got {n_seeds}")

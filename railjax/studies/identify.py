@@ -20,6 +20,8 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from railjax.common.checks import check_flag, check_numbers, describe
+from railjax.common.errors import ConfigError
 from railjax.model.options import ModelOptions
 from railjax.model.params import (
     UNITS,
@@ -27,6 +29,7 @@ from railjax.model.params import (
 )
 from railjax.model.presets import save_preset
 from railjax.model.trackspec import TrackSpec
+from railjax.solve.plan import RunConfig
 from railjax.studies.identification import (
     BOUND_FRACTION,
     N_TABLE,
@@ -283,6 +286,35 @@ def _jacobian_log(problem: IdentifyProblem, z, jac_z) -> np.ndarray:
     return np.asarray(jac_z) / (span * s * (1.0 - s))
 
 
+def check_band_grid(band_grid, track: TrackSpec, length_m, lead_in_m):
+    """``band_grid`` as ``(lambda_min values, lambda_max values)`` of floats, each band valid.
+
+    Every band of the grid must be a valid synthesis for runs of ``length_m`` after
+    ``lead_in_m``; ``None`` (no grid) passes. :func:`identify` checks it before its first run,
+    so that a bad band does not end the study after the first fit.
+
+    Raises:
+        ConfigError: not a pair of non-empty sequences of numbers.
+        railjax.common.errors.TrackError: a band of the grid the synthesis refuses.
+    """
+    if band_grid is None:
+        return None
+    form = "band_grid must be (lambda_min values, lambda_max values) [m]"
+    if not isinstance(band_grid, list | tuple) or len(band_grid) != 2:
+        raise ConfigError(f"{form}, got {describe(band_grid)}")
+    grid = []
+    for part, label in zip(band_grid, ("lambda_min", "lambda_max"), strict=True):
+        values = np.atleast_1d(check_numbers(part, f"band_grid {label} values", unit="m"))
+        if values.ndim != 1 or values.size == 0:
+            raise ConfigError(f"{form}: give a non-empty sequence of {label} values")
+        grid.append(tuple(float(v) for v in values))
+    for lmin in grid[0]:
+        for lmax in grid[1]:
+            spec = dataclasses.replace(track, lambda_min_m=lmin, lambda_max_m=lmax)
+            spec.validate(float(length_m) + float(lead_in_m), float(lead_in_m))
+    return tuple(grid)
+
+
 def identify(
     params: VehicleParams,
     unknowns: Sequence[str] | None = None,
@@ -328,6 +360,11 @@ def identify(
     from railjax.studies.optimize import check_count
 
     iterations = check_count("iterations", iterations)
+    if not isinstance(track, TrackSpec):
+        raise ConfigError(f"track must be a TrackSpec, got {type(track).__name__}")
+    config = RunConfig(length_m=length_m, lead_in_m=lead_in_m, options=options)  # the lengths
+    band_grid = check_band_grid(band_grid, track, config.length_m, config.lead_in_m)
+    progress = check_flag(progress, "progress")
     say = log or (lambda _m: None)
     problem = identification_problem(params, unknowns, bounds=bounds, start=start,
                                      n_seeds=n_seeds, seed0=seed0, length_m=length_m,

@@ -13,10 +13,12 @@ from collections.abc import Mapping
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from railjax.analysis.modes import non_neutral_real_parts
+from railjax.common.checks import check_number, check_numbers
 from railjax.common.errors import ConfigError
-from railjax.common.units import check_speeds_kmh
+from railjax.common.units import check_speed_kmh
 from railjax.model import linearise
 from railjax.solve.integrate import POINTS
 
@@ -81,22 +83,30 @@ class Objective:
                 f"objectives: {', '.join(OBJECTIVE_TERMS)}"
             )
         for name, w in terms.items():
-            if not (math.isfinite(float(w)) and float(w) >= 0):
+            w = check_number(w, f"objective weight of {name}", finite=False)
+            if not (math.isfinite(w) and w >= 0):
                 raise ConfigError(f"objective weight of {name} must be >= 0, got {w!r}")
+            terms[name] = w
         # A tuple of (name, weight) pairs: hashable, so the objective is part of a compile key.
         object.__setattr__(self, "terms", tuple((k, float(v)) for k, v in terms.items()))
-        pw = tuple(float(w) for w in self.point_weights)
-        if len(pw) != len(POINTS) or any(not (math.isfinite(w) and w >= 0) for w in pw):
-            raise ConfigError(f"point_weights must be 3 non-negative numbers, got {pw}")
-        object.__setattr__(self, "point_weights", pw)
+        pw = check_numbers(self.point_weights, "point_weights")
+        if pw.shape != (len(POINTS),) or not np.all(np.isfinite(pw) & (pw >= 0)):
+            raise ConfigError(f"point_weights must be 3 non-negative numbers, got {tuple(pw)}")
+        object.__setattr__(self, "point_weights", tuple(float(w) for w in pw))
         if self.min_critical_kmh is not None:
-            check_speeds_kmh([self.min_critical_kmh], name="min_critical_kmh")
+            v = check_speed_kmh(self.min_critical_kmh, name="min_critical_kmh")
+            object.__setattr__(self, "min_critical_kmh", v)
+        # Each a float (hashable, compared by value), one number each.
         for name in ("critical_weight", "flange_weight", "diverged_penalty"):
-            if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
-                raise ConfigError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+            v = check_number(getattr(self, name), name, finite=False)
+            if not (math.isfinite(v) and v >= 0):
+                raise ConfigError(f"{name} must be >= 0, got {v!r}")
+            object.__setattr__(self, name, v)
         for name in ("critical_scale", "flange_fraction", "flange_scale_m"):
-            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
-                raise ConfigError(f"{name} must be > 0, got {getattr(self, name)!r}")
+            v = check_number(getattr(self, name), name, finite=False)
+            if not (math.isfinite(v) and v > 0):
+                raise ConfigError(f"{name} must be > 0, got {v!r}")
+            object.__setattr__(self, name, v)
 
     def settings(self) -> dict:
         """Plain values for reports."""

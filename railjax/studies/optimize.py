@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from railjax.common.checks import check_number
 from railjax.common.errors import ConfigError
 
 __all__ = [
@@ -53,12 +54,13 @@ def make_optimizer(name: str, learning_rate: float) -> optax.GradientTransformat
     Raises:
         ConfigError: unknown name, or a learning rate that is not a positive number.
     """
-    if isinstance(learning_rate, bool) or not (
-        isinstance(learning_rate, int | float)
-        and math.isfinite(learning_rate)
-        and learning_rate > 0
-    ):
+    try:  # one number (NumPy scalars and 0-d arrays too)
+        lr = check_number(learning_rate, "learning_rate")
+    except ConfigError:
+        lr = math.nan
+    if not lr > 0:
         raise ConfigError(f"learning rate must be a positive number, got {learning_rate!r}")
+    learning_rate = lr
     if name == "lbfgs":
         return optax.lbfgs()
     if name not in optimizer_names():

@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from railjax.common.checks import check_pair
 from railjax.common.errors import ConfigError
 from railjax.model.params import (
     UNITS,
@@ -110,6 +111,8 @@ def make_tunable(params: VehicleParams, names, bounds) -> Tunable:
     """Validated :class:`Tunable` (bad names, duplicates, empty or non-positive bounds refused)."""
     if isinstance(names, str):
         names = (names,)
+    if not isinstance(names, list | tuple):
+        raise ConfigError(f"names must be parameter names (a sequence of str), got {names!r}")
     names = tuple(names)
     if not names:
         raise ConfigError("name at least one parameter to tune")
@@ -131,7 +134,7 @@ def make_tunable(params: VehicleParams, names, bounds) -> Tunable:
             raise ConfigError(f"{n} = {v:g} {UNITS[n]}: tuning in log space needs a positive value")
         b = bounds.get(n)
         if b is not None:
-            lo, hi = (float(x) for x in b)
+            lo, hi = check_pair(b, f"bounds of {n}", unit=UNITS[n])
             if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi):
                 raise ConfigError(
                     f"bounds of {n} must satisfy 0 < lo < hi [{UNITS[n]}], got {lo:g}:{hi:g}"

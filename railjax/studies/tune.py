@@ -69,6 +69,8 @@ import dataclasses
 import time
 
 from railjax.analysis import critical_speed as _modes
+from railjax.common.checks import check_flag
+from railjax.common.errors import ConfigError
 from railjax.common.precision import require_float64
 from railjax.model.params import (
     UNITS,
@@ -204,9 +206,16 @@ def tune(
         progress: a progress bar over the steps on stderr.
     """
     require_float64()
+    if not isinstance(problem, TuningProblem):
+        raise ConfigError(
+            f"problem must be a TuningProblem (railjax.tuning_problem(params, ...)), got "
+            f"{type(problem).__name__}"
+        )
+    check, progress = check_flag(check, "check"), check_flag(progress, "progress")
     mode = problem._mode(gradient_mode)
     # Bad settings fail before any compilation.
     make_optimizer(optimizer, learning_rate)
+    learning_rate = float(learning_rate)  # a NumPy scalar too: the optimiser is cached by it
     check_count("steps", steps)
     check_count("patience", patience, allow_none=True)
     check_tune(problem, steps=steps, gradient_mode=mode)

@@ -18,13 +18,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from railjax.common import resources
-from railjax.common.checks import check_seeds
+from railjax.common.checks import check_number, check_seeds
 from railjax.common.errors import ConfigError
 from railjax.common.precision import require_float64
 from railjax.common.units import check_speeds_kmh, kmh_to_ms
 from railjax.model.dynamics import prepare
 from railjax.model.params import (
     VehicleParams,
+    validate_params,
     with_values,
 )
 from railjax.model.spectrum import quality_sigma
@@ -372,20 +373,22 @@ def tuning_problem(
     require_float64()
     from railjax.solve.simulate import config_with  # one rule for keyword run settings
 
+    validate_params(params)
     config = config_with(config, settings, RunConfig(length_m=500.0))
     if not isinstance(track, TrackSpec):
         raise ConfigError(f"track must be a TrackSpec, got {type(track).__name__}")
     tunable = make_tunable(params, names, bounds)
+    vmax_kmh = check_number(vmax_kmh, "vmax_kmh", unit="km/h", finite=False)  # kind; range: UIC 518
     if not isinstance(objective, Objective):
+        critical_margin = check_number(critical_margin, "critical_margin", finite=False)
         if not (math.isfinite(critical_margin) and critical_margin > 0):
             raise ConfigError(f"critical_margin must be > 0, got {critical_margin!r}")
         v_crit = critical_margin * vmax_kmh if min_critical_kmh is None else min_critical_kmh
-        objective = Objective(
-            terms=objective, min_critical_kmh=v_crit, flange_weight=float(flange_weight)
-        )
-    speeds = check_speeds_kmh(speeds_kmh)
+        objective = Objective(terms=objective, min_critical_kmh=v_crit, flange_weight=flange_weight)
+    speeds = check_speeds_kmh(speeds_kmh, name="speeds_kmh")
     config = _series_for(objective, config)
     if sigma_m is not None:
+        sigma_m = check_number(sigma_m, "sigma_m", unit="m", finite=False)
         if not (math.isfinite(sigma_m) and sigma_m > 0):
             raise ConfigError(f"sigma_m must be a positive number [m], got {sigma_m!r}")
         label, sigma = f"sigma={sigma_m * 1e3:g}mm", float(sigma_m)
