@@ -148,6 +148,18 @@ def _make_track(args):
     return tr, sigma, quality, seed
 
 
+def _check_saveable(tr, synthesised: bool) -> None:
+    """Refuse, before anything is written, a track that the loader would refuse to read."""
+    from railjax.io.track_files import check_saveable
+    from railjax.model.spectrum import TrackError
+
+    try:
+        check_saveable(tr)
+    except TrackError as exc:
+        hint = " (ask for a lower --sigma-mm)" if synthesised else ""
+        raise CliError(f"--out: {exc}{hint}") from None
+
+
 def _write_track(path: Path, tr) -> None:
     from railjax.io.track_files import save_alignment
     from railjax.model.spectrum import TrackError
@@ -183,6 +195,8 @@ def run(args) -> int:
     from railjax.model import track as track_mod
 
     tr, sigma, quality, seed = _make_track(args)
+    if args.out is not None:  # before any file: only a track that --from-csv reads back
+        _check_saveable(tr, synthesised=args.from_csv is None)
     dx = float(np.asarray(tr.dx))
     d1 = np.asarray(track_mod.band_pass(tr.stationary_values(), dx))
     sigma_d1_mm = float(np.std(d1)) * 1e3

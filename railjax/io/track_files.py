@@ -29,7 +29,7 @@ import numpy as np
 from railjax.common import resources
 from railjax.common.safeio import atomic_path
 from railjax.model.spectrum import TrackError
-from railjax.model.track import Track, track_from_samples
+from railjax.model.track import Track, check_plausible_alignment, track_from_samples
 
 CSV_HEADER = ("distance_m", "alignment_m")
 """Column names of a CSV file and array names of an NPZ file."""
@@ -137,6 +137,29 @@ def load_alignment_csv(path, *, dx_m: float, taper_m: float = 0.0) -> Track:
     return track_from_samples(d, a, dx_m=dx_m, taper_m=taper_m)
 
 
+WRITE_HINT = (
+    "track files hold metres, and reading one back (load_alignment, --from-csv) takes a larger "
+    "value for millimetres"
+)
+"""Ends the message of a track too large to write (:func:`check_saveable`)."""
+
+
+def check_saveable(track: Track) -> None:
+    """Refuse a track that :func:`save_alignment` would write but :func:`load_alignment` refuse.
+
+    One track (not a batch) whose values stay within the reader's plausible magnitude
+    (:func:`railjax.model.track.check_plausible_alignment`, the rule the reader applies).
+
+    Raises:
+        TrackError: a batched track, or values beyond
+            :data:`railjax.model.track.MAX_PLAUSIBLE_ALIGNMENT_M`.
+    """
+    values = np.asarray(track.values, dtype=float)
+    if values.ndim != 1:
+        raise TrackError(f"save_alignment takes one track, got values of shape {values.shape}")
+    check_plausible_alignment(values, why=WRITE_HINT)
+
+
 def save_alignment(path, track: Track) -> Path:
     """Write an unbatched track's nodes as ``.csv`` or ``.npz`` (``distance_m``, ``alignment_m``).
 
@@ -144,16 +167,16 @@ def save_alignment(path, track: Track) -> Path:
     the node values exactly (slopes are re-derived from a spline on reading).
 
     Raises:
-        TrackError: other extension, or a batched track.
+        TrackError: other extension, a batched track, or one :func:`load_alignment` would refuse
+            (:func:`check_saveable`).
     """
     path = Path(path)
-    values = np.asarray(track.values, dtype=float)
-    if values.ndim != 1:
-        raise TrackError(f"save_alignment takes one track, got values of shape {values.shape}")
-    x = np.arange(values.size) * float(np.asarray(track.dx))
     suffix = path.suffix.lower()
     if suffix not in (".csv", ".npz"):
         raise TrackError(f"output file must end in .csv or .npz, got {path.name!r}")
+    check_saveable(track)
+    values = np.asarray(track.values, dtype=float)
+    x = np.arange(values.size) * float(np.asarray(track.dx))
     with atomic_path(path) as tmp:
         if suffix == ".csv":
             np.savetxt(

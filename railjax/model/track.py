@@ -497,6 +497,22 @@ def welch_psd(values, dx: float, *, segment_m: float = 256.0):
 MAX_PLAUSIBLE_ALIGNMENT_M = 0.1
 """Larger measured values are rejected: they are almost surely millimetres, not metres."""
 MIN_POINTS = 4
+_MM_HINT = "alignment must be in metres - was it given in millimetres?"
+
+
+def check_plausible_alignment(alignment_m, why: str = _MM_HINT) -> None:
+    """Refuse alignment values [m] beyond :data:`MAX_PLAUSIBLE_ALIGNMENT_M` (one rule for all).
+
+    The reader of measured alignments (:func:`track_from_samples`) and the writers of track
+    files (:func:`railjax.io.track_files.save_alignment`, ``railjax track --out``) apply it, so
+    a file railjax writes is one it reads back. ``why`` ends the message.
+    """
+    a = np.asarray(alignment_m, dtype=float)
+    peak = float(np.max(np.abs(a))) if a.size else 0.0
+    if peak > MAX_PLAUSIBLE_ALIGNMENT_M:
+        raise TrackError(
+            f"implausible alignment magnitude {peak:g} m (> {MAX_PLAUSIBLE_ALIGNMENT_M:g} m); {why}"
+        )
 
 
 def track_from_samples(distance_m, alignment_m, *, dx_m: float, taper_m: float = 0.0) -> Track:
@@ -536,12 +552,7 @@ def track_from_samples(distance_m, alignment_m, *, dx_m: float, taper_m: float =
             f"distance must be strictly increasing; sample {bad} ({d[bad]:g} m) "
             f"does not exceed the previous one ({d[bad - 1]:g} m)"
         )
-    peak = float(np.max(np.abs(a)))
-    if peak > MAX_PLAUSIBLE_ALIGNMENT_M:
-        raise TrackError(
-            f"implausible alignment magnitude {peak:g} m (> {MAX_PLAUSIBLE_ALIGNMENT_M:g} m); "
-            f"alignment must be in metres - was it given in millimetres?"
-        )
+    check_plausible_alignment(a)
     try:
         dx_f = float(dx_m)
     except (TypeError, ValueError):
