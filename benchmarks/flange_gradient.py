@@ -24,7 +24,6 @@ import numpy as np
 
 import railjax
 from railjax.studies import objective as objective_mod
-from railjax.studies import tune as tune_mod
 
 
 def main(argv=None):
@@ -39,7 +38,7 @@ def main(argv=None):
     params = railjax.load_preset()
     rows = []
     for flange in ("exact", "smooth"):
-        problem = tune_mod.tuning_problem(
+        problem = railjax.tuning_problem(
             params, ["c_yc", "c_xc"], n_seeds=a.seeds, n_validation_seeds=1,
             objective=objective_mod.Objective(), length_m=a.length_m,
             options=railjax.ModelOptions(creep_law=a.creep_law, flange=flange),

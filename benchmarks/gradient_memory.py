@@ -27,7 +27,6 @@ import jax.numpy as jnp
 import numpy as np
 
 import railjax
-from railjax.studies import tune as T
 
 PARAMS = ("c_yc", "c_xc", "c_zc", "c_yb", "c_zb", "c_xb")
 """Tuned parameters, the first ``n`` of them: the carbody then the bogie dampers."""
@@ -81,7 +80,7 @@ def main(argv=None):
     rows = []
     for length in a.lengths_m:
         for n in a.n_params:
-            problem = T.tuning_problem(
+            problem = railjax.tuning_problem(
                 params,
                 PARAMS[:n],
                 speeds_kmh=[a.speed_kmh],

@@ -31,7 +31,6 @@ import numpy as np
 import scipy.optimize
 
 import railjax
-from railjax.studies import tune as T
 
 BOUNDS = {"c_yc": (4e3, 6e4), "c_xc": (5e3, 2e5)}
 """Search box [N s/m]: about 1/4 to 4 times the reference lateral damper, 1/5 to 8 times the
@@ -86,7 +85,7 @@ def run_nelder_mead(problem, maxfev: int) -> dict:
 
 def run_gradient(problem, steps: int, lr: float) -> dict:
     t0 = time.perf_counter()
-    r = T.tune(problem, steps=steps, learning_rate=lr, patience=None)
+    r = railjax.tune(problem, steps=steps, learning_rate=lr, patience=None)
     wall = time.perf_counter() - t0
     z = problem.tunable.coordinates(list(r.final["params"].values()))
     n = len(r.history)
@@ -121,7 +120,7 @@ def main(argv=None):
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
     railjax.configure(host_devices=os.environ.get("RAILJAX_HOST_DEVICES") or "all")
-    problem = T.tuning_problem(
+    problem = railjax.tuning_problem(
         railjax.load_preset(),
         ["c_yc", "c_xc"],
         bounds=BOUNDS,

@@ -46,6 +46,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from railjax.analysis import modes as modal  # by module: tests stub its modal analysis
 from railjax.analysis import safety as safety_mod
 from railjax.analysis.comfort import (
     COMFORT_WINDOW_S,
@@ -55,7 +56,6 @@ from railjax.analysis.comfort import (
     sperling_wz_welch,
     weighting_filter,
 )
-from railjax.analysis.modes import hunting_frequencies
 from railjax.analysis.safety import (
     INSTABILITY_FILTER_ORDER,
     INSTABILITY_HALF_BAND_HZ,
@@ -427,7 +427,7 @@ def assess_sweep(result, params: VehicleParams, *, hunting_hz=None) -> SweepAsse
     elif grid.n_eval < grid.n_100m:  # no instability window fits: no modal analysis needed
         f_h = np.full(f_shape, np.nan)
     else:
-        f_h = np.stack([hunting_frequencies(p, speeds) for p in sets]).reshape(f_shape)
+        f_h = np.stack([modal.hunting_frequencies(p, speeds) for p in sets]).reshape(f_shape)
     rates = sampling_rates_hz(plan, speeds)
     cell_shape = lead[:nd] + (lead[nd], lead[nd + 2])  # one speed's members
 
