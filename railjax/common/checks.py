@@ -1,7 +1,8 @@
 """Checks of run arguments shared by the command line and the Python API.
 
 One rule per kind of argument, so that ``railjax simulate --seed0 ...`` and
-``railjax.solve.sweep.sweep(seed0=...)`` refuse the same values with the same reason.
+``railjax.solve.sweep.sweep(seed0=...)`` refuse the same values with the same reason: counts
+(:func:`check_count`) and seed ranges (:func:`check_seeds`).
 """
 
 from __future__ import annotations
@@ -15,6 +16,35 @@ SEED_LIMIT = 2**63 - 1
 64-bit seed and gives each one its own key, and the exclusive end ``seed0 + n_seeds`` of a run's
 seed range must be an int64 too (NumPy turns a larger ``arange`` into float64, whose seeds near
 2^63 collapse into one)."""
+
+
+def check_count(name: str, value, *, minimum: int = 1, allow_none: bool = False) -> int | None:
+    """``value`` as an ``int >= minimum`` (``None`` passes where ``allow_none``).
+
+    The one rule for counts (seeds, steps, iterations, chunk sizes, ...): a whole number (bools,
+    floats and strings refused, NumPy integers accepted) of at least ``minimum``.
+
+    Args:
+        name: the argument's name for messages (``"n_seeds"``, or ``"--seeds"`` on the CLI).
+        value: the count.
+        minimum: the smallest count accepted.
+        allow_none: accept ``None`` (an optional count, e.g. no patience), returned as is.
+
+    Raises:
+        ConfigError: ``"{name} must be a whole number, got ..."`` or ``"{name} must be at least
+            {minimum}, got ..."``.
+
+    Example:
+        >>> check_count("n_seeds", 4), check_count("patience", None, allow_none=True)
+        (4, None)
+    """
+    if value is None and allow_none:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int | np.integer):
+        raise ConfigError(f"{name} must be a whole number, got {value!r}")
+    if value < minimum:
+        raise ConfigError(f"{name} must be at least {minimum}, got {int(value)}")
+    return int(value)
 
 
 def check_seeds(
@@ -38,12 +68,9 @@ def check_seeds(
         >>> check_seeds(5, 3)
         (5, 3)
     """
-    for name, v in ((seed_name, seed0), (count_name, n_seeds)):
-        if isinstance(v, bool) or not isinstance(v, int | np.integer):
-            raise ConfigError(f"{name} must be a whole number, got {v!r}")
-    seed0, n_seeds = int(seed0), int(n_seeds)
-    if n_seeds < 1:
-        raise ConfigError(f"{count_name} must be at least 1, got {n_seeds}")
+    if isinstance(seed0, bool) or not isinstance(seed0, int | np.integer):
+        raise ConfigError(f"{seed_name} must be a whole number, got {seed0!r}")
+    seed0, n_seeds = int(seed0), check_count(count_name, n_seeds)
     if seed0 < 0:
         raise ConfigError(f"{seed_name} must be >= 0, got {seed0}")
     if seed0 + n_seeds > SEED_LIMIT:

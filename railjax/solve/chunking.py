@@ -15,6 +15,7 @@ import numpy as np
 
 from railjax.common import jsonio, resources
 from railjax.common.errors import ConfigError
+from railjax.common.progress import progress_bar
 from railjax.solve import distributed
 from railjax.solve.integrate import (
     Metrics,
@@ -85,11 +86,6 @@ def run_chunks(
     total = sets.size
     per_set = jnp.ndim(model.params.bodies.m_c) == 1
     outs, treedef = [], None
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=total, unit="run", desc="sweep", leave=False)
 
     def chunk_args(start):
         # Pad the last chunk by repeating its last member: one compiled shape for all.
@@ -100,7 +96,7 @@ def run_chunks(
             return shard_batch((jax.tree_util.tree_map(lambda a, i=pick: a[i], model), args), chunk)
         return model, shard_batch(args, chunk)
 
-    try:
+    with progress_bar(progress, total=total, unit="run", desc="sweep") as bar:
         for k, start in enumerate(range(0, total, chunk)):
             n_real = min(chunk, total - start)
             leaves = None if store is None else store.load(first_chunk + k)
@@ -113,11 +109,7 @@ def run_chunks(
                 if store is not None:
                     store.save(first_chunk + k, leaves)
             outs.append(leaves)
-            if bar is not None:
-                bar.update(n_real)
-    finally:
-        if bar is not None:
-            bar.close()
+            bar.update(n_real)
     if treedef is None:  # every chunk came from the checkpoint: the structure, without running
         m, args = chunk_args(0)
         shapes = jax.eval_shape(functools.partial(sweep_members, plan, spec), m, *args)

@@ -25,7 +25,7 @@ import jax
 import numpy as np
 
 from railjax.common import resources
-from railjax.common.checks import check_seeds
+from railjax.common.checks import check_count, check_seeds
 from railjax.common.errors import ConfigError
 from railjax.common.precision import require_float64
 from railjax.common.units import check_speeds_kmh
@@ -106,12 +106,6 @@ def _levels(qualities, vmax_kmh, sigmas_m) -> tuple[np.ndarray, tuple[str, ...]]
         raise ConfigError("at least one quality level is needed")
     sig = np.array([quality_sigma(q, vmax_kmh) for q in qualities])
     return sig, tuple(qualities)
-
-
-def _count(name: str, value) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
-        raise ConfigError(f"{name} must be a whole number >= 1, got {value!r}")
-    return int(value)
 
 
 def _models_and_plan(params, design, config, speeds):
@@ -257,9 +251,9 @@ def sweep(
     if not isinstance(track, TrackSpec):
         raise ConfigError(f"track must be a TrackSpec, got {type(track).__name__}")
     sig, labels = _levels(qualities, vmax_kmh, sigmas_m)
-    n_seeds = _count("n_seeds", n_seeds)
+    n_seeds = check_count("n_seeds", n_seeds)
     if chunk_size is not None:
-        chunk_size = _count("chunk_size", chunk_size)
+        chunk_size = check_count("chunk_size", chunk_size)
     seed0, n_seeds = check_seeds(seed0, n_seeds)
     speeds = check_speeds_kmh(speeds_kmh)
     for name, flag in (("group_speeds", group_speeds), ("distribute", distribute)):

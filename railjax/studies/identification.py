@@ -50,7 +50,7 @@ from railjax.analysis import modes as modes_mod
 from railjax.analysis.modes import hunting_mode_frequency
 from railjax.analysis.stats import percentile
 from railjax.common import resources
-from railjax.common.checks import check_seeds
+from railjax.common.checks import check_count, check_seeds
 from railjax.common.errors import ConfigError
 from railjax.common.precision import require_float64
 from railjax.model import linearise
@@ -443,8 +443,6 @@ def identification_problem(
         track: synthesis settings (the band: ``lambda_min_m``, ``lambda_max_m``).
     """
     require_float64()
-    from railjax.studies.optimize import check_count
-
     n_seeds = check_count("n_seeds", n_seeds)
     if n_seeds < 3:
         raise ConfigError(f"n_seeds must be at least 3 (a median and its spread), got {n_seeds}")

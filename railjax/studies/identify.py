@@ -15,11 +15,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import sys
 from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from railjax.common.checks import check_count
+from railjax.common.progress import progress_bar
 from railjax.model.options import ModelOptions
 from railjax.model.params import (
     UNITS,
@@ -228,12 +229,7 @@ def _lm(
         n = int(aux["n_diverged"])
         raise FloatingPointError(f"non-finite residuals at the start ({n} members diverged)")
     mu, history = 1e-2, []
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=iterations, unit="it", desc="identify", file=sys.stderr, leave=False)
-    try:
+    with progress_bar(progress, total=iterations, unit="it", desc="identify") as bar:
         for it in range(iterations):
             loss = float(r @ r)
             jtj, g = jac.T @ jac, jac.T @ r
@@ -251,9 +247,8 @@ def _lm(
             history.append({"iteration": it, "loss": loss, "mu": mu, "accepted": accepted,
                             "loss_trial": loss_new, "z": z.tolist(),
                             "values": problem.values(z)})  # fmt: skip
-            if bar is not None:
-                bar.update(1)
-                bar.set_postfix(loss=f"{loss:.4g}")
+            bar.update(1)
+            bar.set_postfix(loss=f"{loss:.4g}")
             if say is not None:
                 values = ", ".join(f"{k} {v:.4g}" for k, v in problem.values(z + dz).items())
                 say(
@@ -268,9 +263,6 @@ def _lm(
             r, aux, jac = problem.evaluate(z, jacobian=True)
             if done:
                 break
-    finally:
-        if bar is not None:
-            bar.close()
     history.append({"iteration": len(history), "loss": float(r @ r), "z": z.tolist(),
                     "values": problem.values(z)})  # fmt: skip
     return z, r, aux, jac, history
@@ -325,8 +317,6 @@ def identify(
     Returns:
         :class:`IdentifyResult`.
     """
-    from railjax.studies.optimize import check_count
-
     iterations = check_count("iterations", iterations)
     say = log or (lambda _m: None)
     problem = identification_problem(params, unknowns, bounds=bounds, start=start,

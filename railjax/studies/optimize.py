@@ -13,7 +13,6 @@ import dataclasses
 import functools
 import inspect
 import math
-import sys
 from collections.abc import Callable
 
 import jax
@@ -21,7 +20,9 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from railjax.common.checks import check_count
 from railjax.common.errors import ConfigError
+from railjax.common.progress import progress_bar
 
 __all__ = [
     "Minimisation",
@@ -111,15 +112,6 @@ def _cached_update(name: str, learning_rate: float):
     return _update_function(make_optimizer(name, learning_rate), None)
 
 
-def check_count(name: str, value, allow_none: bool = False):
-    """``value`` as an int >= 1 (or ``None`` if allowed); :class:`ConfigError` otherwise."""
-    if value is None and allow_none:
-        return None
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
-        raise ConfigError(f"{name} must be a whole number >= 1, got {value!r}")
-    return int(value)
-
-
 def minimise(
     value_and_grad: Callable,
     z0,
@@ -166,13 +158,8 @@ def minimise(
     state = opt.init(z)
     history: list[dict] = []
     best = (math.inf, 0)
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=steps, unit="step", desc=desc, file=sys.stderr, leave=False)
     stopped = False
-    try:
+    with progress_bar(progress, total=steps, unit="step", desc=desc) as bar:
         for k in range(steps + 1):
             (loss, aux), grad = value_and_grad(z)
             val = None
@@ -196,7 +183,7 @@ def minimise(
             score = entry["objective"] if val is None else val
             if score < best[0]:
                 best = (score, k)
-            if bar is not None and k:
+            if k:
                 bar.update(1)
                 bar.set_postfix(train=f"{entry['objective']:.4g}", held_out=f"{val or 0:.4g}")
             if patience is not None and k - best[1] >= patience:
@@ -205,7 +192,4 @@ def minimise(
             if k == steps:  # the last entry scores the final update
                 break
             z, state = update(grad, state, z, loss)
-    finally:
-        if bar is not None:
-            bar.close()
     return Minimisation(history=history, best_step=best[1], stopped_early=stopped)

@@ -69,13 +69,14 @@ import dataclasses
 import time
 
 from railjax.analysis import critical_speed as _modes
+from railjax.common.checks import check_count
 from railjax.common.precision import require_float64
 from railjax.model.params import (
     UNITS,
     VehicleParams,
     with_values,
 )
-from railjax.studies.optimize import check_count, make_optimizer, minimise
+from railjax.studies.optimize import make_optimizer, minimise
 from railjax.studies.tuning_problem import TuningProblem, check_gradient, check_tune
 
 __all__ = [

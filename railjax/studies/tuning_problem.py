@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from railjax.common import resources
-from railjax.common.checks import check_seeds
+from railjax.common.checks import check_count, check_seeds
 from railjax.common.errors import ConfigError
 from railjax.common.precision import require_float64
 from railjax.common.units import check_speeds_kmh, kmh_to_ms
@@ -32,7 +32,6 @@ from railjax.model.trackspec import TrackSpec
 from railjax.solve.plan import RunConfig, RunPlan, make_plan
 from railjax.solve.simulate import shard_batch, sweep_members
 from railjax.studies.objective import Objective, drop_nonfinite_cotangent, soft_growth_rate
-from railjax.studies.optimize import check_count
 from railjax.studies.tunable import (
     FORWARD_MAX_PARAMS,
     GRADIENT_MODES,

@@ -13,6 +13,7 @@ from typing import Any
 import jax
 
 from railjax.common import resources
+from railjax.common.checks import check_count
 from railjax.common.errors import ConfigError, PresetError
 from railjax.model import trackspec
 from railjax.model.params import VehicleParams
@@ -123,8 +124,7 @@ class StudyConfig:
         """
         small = small or is_small()
         n_seeds, length_m = study_size(n_seeds, length_m, small=small)
-        if n_seeds < 1:
-            raise ConfigError(f"n_seeds must be at least 1, got {n_seeds}")
+        n_seeds = check_count("n_seeds", n_seeds)
         if not (math.isfinite(length_m) and length_m > 0):
             raise ConfigError(f"length_m must be positive, got {length_m:g}")
         if identified is True:

@@ -8,6 +8,7 @@ import jax
 import numpy as np
 
 from railjax.analysis.stats import finite_members, percentile_band
+from railjax.common.progress import progress_bar
 from railjax.model import trackspec
 from railjax.model.options import ModelOptions
 from railjax.model.params import with_values
@@ -104,19 +105,21 @@ def sensitivity_study(cfg: StudyConfig, ref_metrics) -> dict:
         "baseline": _metrics_summary(base),
         "variants": [],
     }
-    for var in VARIANTS:
-        t0 = time.perf_counter()
-        cfg.log(f"paper: sensitivity {var.label}")
-        ckpt = cfg.sweep_checkpoint(f"sensitivity-{var.name}")
-        m = _run_variant(var, cfg.params, seeds, cfg.length_m, short_m, cfg.progress, ckpt)
-        out["variants"].append(
-            {
-                "name": var.name,
-                "label": var.label,
-                "change": var.change(short_m),
-                "mechanism": var.mechanism,
-                "results": _metrics_summary(m),
-                "elapsed_s": time.perf_counter() - t0,
-            }
-        )
+    with progress_bar(cfg.progress, total=len(VARIANTS), unit="variant", desc="sensitivity") as bar:
+        for var in VARIANTS:
+            t0 = time.perf_counter()
+            bar.write(f"paper: sensitivity {var.label}")  # the stage line, above the bar
+            ckpt = cfg.sweep_checkpoint(f"sensitivity-{var.name}")
+            m = _run_variant(var, cfg.params, seeds, cfg.length_m, short_m, cfg.progress, ckpt)
+            out["variants"].append(
+                {
+                    "name": var.name,
+                    "label": var.label,
+                    "change": var.change(short_m),
+                    "mechanism": var.mechanism,
+                    "results": _metrics_summary(m),
+                    "elapsed_s": time.perf_counter() - t0,
+                }
+            )
+            bar.update(1)
     return out
