@@ -53,6 +53,15 @@ def test_log_coordinates_round_trip_and_stay_inside_the_bounds(params):
                                2.0 * t.initial[0])  # fmt: skip
 
 
+def test_the_plan_is_stable_for_every_car_of_the_box(params):
+    # A lighter wheelset stiffens the creep modes: m_w = 1000 kg needs 0.125 m at 200 km/h, the
+    # preset's 1650 kg takes 0.25 m. The step follows the box, not the starting car.
+    free = tuning_problem(params, ["m_w"], n_seeds=1, n_validation_seeds=1)
+    boxed = tuning_problem(params, ["m_w"], bounds={"m_w": (1000.0, 2000.0)}, n_seeds=1,
+                           n_validation_seeds=1)  # fmt: skip
+    assert free.plan.step_m == 0.25 and boxed.plan.step_m == 0.125
+
+
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [

@@ -254,6 +254,17 @@ def make_plan(config: RunConfig, params: VehicleParams, speeds_kmh) -> RunPlan:
     )
 
 
+def plan_for_sets(config: RunConfig, sets, speeds_kmh) -> RunPlan:
+    """The plan stable at ``speeds_kmh`` for every parameter set of ``sets`` (the smallest step).
+
+    The one rule for a program that runs several cars: a parameter design's sets
+    (:func:`railjax.solve.sweep.sweep`) or the cars a differentiable objective can reach (the
+    corners of its box, :func:`railjax.studies.member_objective.stable_plans`). Each set is
+    validated by :func:`make_plan`; a given ``config.step_m`` must be stable for all of them.
+    """
+    return min((make_plan(config, p, speeds_kmh) for p in sets), key=lambda pl: pl.step_m)
+
+
 def check_stable(plan: RunPlan, params: VehicleParams, speeds_kmh) -> None:
     """Raise :class:`ConfigError` if ``plan``'s step is unstable at the lowest of ``speeds_kmh``."""
     v_min = float(check_speeds_kmh(speeds_kmh).min())

@@ -44,6 +44,7 @@ from railjax.solve.plan import (
     RunConfig,
     RunPlan,
     make_plan,
+    plan_for_sets,
 )
 from railjax.solve.simulate import config_with, hunting_band_centres, warn_single_device
 
@@ -114,12 +115,7 @@ def _models_and_plan(params, design, config, speeds):
         return prepare(params), make_plan(config, params, speeds)
     sets = parameter_sets(params, design)
     models = jax.jit(jax.vmap(prepare))(stack_sets(sets))
-    return jax.tree_util.tree_map(np.asarray, models), _plan_for(sets, config, speeds)
-
-
-def _plan_for(sets, config, speeds) -> RunPlan:
-    """The plan stable at ``speeds`` for every parameter set (the smallest step)."""
-    return min((make_plan(config, p, speeds) for p in sets), key=lambda pl: pl.step_m)
+    return jax.tree_util.tree_map(np.asarray, models), plan_for_sets(config, sets, speeds)
 
 
 COMPILE_COST_STEPS = 2.0e6
@@ -369,14 +365,14 @@ def _grouped_plans(sets, config, speeds, plan, members_per_speed, mode):
         config = dataclasses.replace(config, save_spacing_m=plan.save_spacing_m, save_rate_hz=None)
 
     def plan_at(v):
-        return _plan_for(sets, config, [v])
+        return plan_for_sets(config, sets, [v])
 
     groups = speed_groups(plan_at, speeds, members_per_speed, mode)
     if len(groups) == 1:
         return groups, [plan] * len(speeds)
     plans = [None] * len(speeds)
     for group in groups:
-        group_plan = _plan_for(sets, config, speeds[group])
+        group_plan = plan_for_sets(config, sets, speeds[group])
         for i in group:
             plans[i] = group_plan
     if plan.save and not all(_same_save_grid(plan, p) for p in plans):

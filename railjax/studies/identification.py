@@ -33,12 +33,15 @@ D1 sigma of the quality level (the paper may have scaled another band or quantit
 `reference-results.md`). The synthesised wavelength band is static in the track synthesis (FFT
 bins), so it is identified on a small grid around the gradient fit (``band_grid``): each band
 point is scored with the fitted continuous unknowns, the best one refitted.
+
+**Evaluation**: the residuals are the reduction (:class:`PaperResiduals`) of a
+:class:`railjax.studies.member_objective.MemberObjective` with one plan per speed, each stable for
+every car of the unknowns' box; the Jacobian is its forward-mode one.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 from collections.abc import Mapping, Sequence
 
@@ -54,7 +57,6 @@ from railjax.common.checks import check_count, check_seeds
 from railjax.common.errors import ConfigError
 from railjax.common.precision import require_float64
 from railjax.model import linearise
-from railjax.model.dynamics import prepare
 from railjax.model.options import ModelOptions
 from railjax.model.params import (
     UNITS,
@@ -67,10 +69,9 @@ from railjax.model.params import (
 from railjax.model.spectrum import quality_sigma
 from railjax.model.trackspec import TrackSpec
 from railjax.solve.integrate import POINTS
-from railjax.solve.plan import RunConfig, RunPlan, make_plan
-from railjax.solve.simulate import sweep_members
-from railjax.solve.step import default_step_m
-from railjax.studies.tunable import Tunable, tunable_values
+from railjax.solve.plan import RunConfig, RunPlan
+from railjax.studies.member_objective import MemberObjective, stable_plans
+from railjax.studies.tunable import TRACK_PARAMETERS, Tunable
 
 __all__ = [
     "DEFAULT_UNKNOWNS",
@@ -148,7 +149,7 @@ DEFAULT_UNKNOWNS = ("conicity", "eps_gamma", "wheel_transverse_radius", "h_floor
                     "alignment_scale")  # fmt: skip
 """Fitted when none are named: the paper's unstated geometry and the track amplitude."""
 
-TRACK_UNKNOWNS = ("alignment_scale",)
+TRACK_UNKNOWNS = tuple(TRACK_PARAMETERS)
 DEFAULT_BAND_GRID = ((1.0, 2.0, 3.0), (25.0, 60.0, 120.0))
 """``(lambda_min_m values, lambda_max_m values)`` tried around the fit [m] (issue: 1-3 m and
 25-150 m)."""
@@ -214,10 +215,15 @@ class IdentifyProblem:
         return self.tunable.names
 
     @property
-    def static(self):
-        """What the compiled programs depend on (hashable)."""
-        return (self.tunable.names, self.tunable.bounded, self.plans, self.track,
-                self.modes_options)  # fmt: skip
+    def member_objective(self) -> MemberObjective:
+        """The residuals as a :class:`MemberObjective` (its compiled programs, its Jacobian)."""
+        return MemberObjective(self.params, self.tunable, PaperResiduals(self.modes_options),
+                               self.plans, self.track, SPEEDS_KMH, has_aux=True,
+                               per_speed=True)  # fmt: skip
+
+    def members(self):
+        """The members: every seed at each speed, one group per speed (and plan)."""
+        return self.member_objective.members(self.seeds, self.sigma_m)
 
     def values(self, z) -> dict[str, float]:
         """``{unknown: value}`` [SI] at coordinates ``z``."""
@@ -242,41 +248,19 @@ class IdentifyProblem:
         if self.log_sd is None:
             raise ConfigError("the problem has no Table 2 weights yet (identification_problem)")
         lam = self.hunting_reference(z)
-        args = (self.params, self.tunable.arrays(), jnp.asarray(z, jnp.float64),
-                jnp.asarray(self.seeds), jnp.float64(self.sigma_m), jnp.asarray(self.log_sd),
-                jnp.complex128(lam), jnp.asarray(self.table2_target or paper_cells()),
+        data = (jnp.asarray(self.log_sd), jnp.complex128(lam),
+                jnp.asarray(self.table2_target or paper_cells()),
                 jnp.float64(self.hunting_target_hz))  # fmt: skip
+        objective = self.member_objective
         if jacobian:
-            r, aux, jac = _residuals_and_jacobian_jit(self.static, *args)
+            (r, aux), jac = objective.value_and_jacobian(z, self.members(), data)
             return np.asarray(r), _host(aux), np.asarray(jac)
-        r, aux = _residuals_jit(self.static, *args)
+        r, aux = objective.value(z, self.members(), data)
         return np.asarray(r), _host(aux)
 
 
 def _host(aux) -> dict:
     return jax.tree_util.tree_map(lambda a: np.asarray(a), aux)
-
-
-def _members_metrics(static, params, arrays, z, seeds, sigma):
-    """Cells, displacements and the divergence flag of the problem's members at ``z``."""
-    names, bounded, plans, track, options = static
-    values = tunable_values(bounded, arrays, z)
-    car = {n: values[i] for i, n in enumerate(names) if n not in TRACK_UNKNOWNS}
-    scale = jnp.float64(1.0)
-    for i, n in enumerate(names):
-        if n == "alignment_scale":
-            scale = values[i]
-    model = prepare(with_values(params, **car))
-    n = seeds.shape[0]
-    acc_max, acc_rms, u_max, diverged = [], [], [], []
-    for plan, v in zip(plans, SPEEDS_KMH, strict=True):
-        m, _ = sweep_members(plan, track, model, seeds, jnp.full(n, sigma * scale),
-                             jnp.full(n, v))  # fmt: skip
-        acc_max.append(m.acc_max)
-        acc_rms.append(m.acc_rms)
-        u_max.append(m.u_max)
-        diverged.append(m.diverged)
-    return model, jnp.stack(acc_max), jnp.stack(acc_rms), jnp.stack(u_max), jnp.stack(diverged)
 
 
 def _cells(acc_max, acc_rms):
@@ -295,47 +279,46 @@ def _median(x):
     return percentile(x, 50.0, smooth=True)
 
 
-def _residuals(static, params, arrays, z, seeds, sigma, log_sd, lam_ref, target, f_target):
-    """The residual vector of the module docstring, and what it is made of."""
-    options = static[4]
-    model, acc_max, acc_rms, u_max, diverged = _members_metrics(static, params, arrays, z,
-                                                                seeds, sigma)  # fmt: skip
-    cells = _cells(acc_max, acc_rms)  # (12, S)
-    med = _median(cells)
-    r_table = jnp.log(med / target) / log_sd
-    # Hunting line: the eigenvalue nearest the host's pick (the same mode), its damped frequency.
-    lam = jnp.linalg.eigvals(linearise.jacobian(model, SPEEDS_KMH[-1], options))
-    k = jnp.argmin(jnp.abs(lam - lam_ref))
-    f_h = jnp.abs(lam[k].imag) / (2.0 * jnp.pi)
-    r_hunt = jnp.log(f_h / f_target) / HUNTING_LOG_SD
-    u = _median(u_max[-1].T)  # (4,) per wheelset at 200 km/h
-    r_u = jax.nn.softplus((jnp.max(u) - U_PENALTY_START_M) / U_PENALTY_SCALE_M)
-    # Wheelsets 1, 2 in the front bogie, 3, 4 in the rear; 1 and 3 lead.
-    r_lead = jax.nn.softplus((u[jnp.array([1, 3])] - u[jnp.array([0, 2])]) / U_PENALTY_SCALE_M)
-    m = med.reshape(len(SPEEDS_KMH) * len(STATS), len(POINTS))
-    r_order = jax.nn.softplus((m[:, 0] - jnp.minimum(m[:, 1], m[:, 2])) / A_ORDER_SCALE)
-    r = jnp.concatenate([r_table, r_hunt[None], r_u[None], r_lead, r_order])
-    bad = jnp.any(diverged)
-    r = jnp.where(bad, jnp.nan, r)
-    aux = {"median": med, "log_spread": jnp.std(jnp.log(cells), axis=-1, ddof=1),
-           "hunting_hz": f_h, "u_median_200_m": u, "n_diverged": jnp.sum(diverged)}  # fmt: skip
-    return r, aux
+@dataclasses.dataclass(frozen=True)
+class PaperResiduals:
+    """The reduction of the identification: the residual vector of the module docstring.
 
+    Called by :class:`MemberObjective` with the metrics of each speed's members (100, 200 km/h),
+    the prepared car and ``data = (log_sd (12,), hunting eigenvalue to follow, Table 2 targets
+    (12,), hunting target [Hz])``; returns ``(residuals, aux)``, all NaN when a member diverged.
 
-@functools.partial(jax.jit, static_argnums=0)
-def _residuals_jit(static, *args):
-    return _residuals(static, *args)
+    Attributes:
+        options: model options of the linearisation (hunting line).
+    """
 
+    options: ModelOptions = ModelOptions()
 
-@functools.partial(jax.jit, static_argnums=0)
-def _residuals_and_jacobian_jit(static, params, arrays, z, *rest):
-    def push(t):
-        return jax.jvp(lambda x: _residuals(static, params, arrays, x, *rest), (z,), (t,),
-                       has_aux=True)  # fmt: skip
-
-    eye = jnp.eye(z.shape[0], dtype=z.dtype)
-    r, tangents, aux = jax.vmap(push, out_axes=(None, 0, None))(eye)
-    return r, aux, tangents.T
+    def __call__(self, metrics, model, values, data):
+        log_sd, lam_ref, target, f_target = data
+        acc_max = jnp.stack([m.acc_max for m in metrics])
+        acc_rms = jnp.stack([m.acc_rms for m in metrics])
+        u_max = jnp.stack([m.u_max for m in metrics])
+        diverged = jnp.stack([m.diverged for m in metrics])
+        cells = _cells(acc_max, acc_rms)  # (12, S)
+        med = _median(cells)
+        r_table = jnp.log(med / target) / log_sd
+        # Hunting line: the eigenvalue nearest the host's pick (the same mode), its frequency.
+        lam = jnp.linalg.eigvals(linearise.jacobian(model, SPEEDS_KMH[-1], self.options))
+        k = jnp.argmin(jnp.abs(lam - lam_ref))
+        f_h = jnp.abs(lam[k].imag) / (2.0 * jnp.pi)
+        r_hunt = jnp.log(f_h / f_target) / HUNTING_LOG_SD
+        u = _median(u_max[-1].T)  # (4,) per wheelset at 200 km/h
+        r_u = jax.nn.softplus((jnp.max(u) - U_PENALTY_START_M) / U_PENALTY_SCALE_M)
+        # Wheelsets 1, 2 in the front bogie, 3, 4 in the rear; 1 and 3 lead.
+        r_lead = jax.nn.softplus((u[jnp.array([1, 3])] - u[jnp.array([0, 2])]) / U_PENALTY_SCALE_M)
+        m = med.reshape(len(SPEEDS_KMH) * len(STATS), len(POINTS))
+        r_order = jax.nn.softplus((m[:, 0] - jnp.minimum(m[:, 1], m[:, 2])) / A_ORDER_SCALE)
+        r = jnp.concatenate([r_table, r_hunt[None], r_u[None], r_lead, r_order])
+        bad = jnp.any(diverged)
+        r = jnp.where(bad, jnp.nan, r)
+        aux = {"median": med, "log_spread": jnp.std(jnp.log(cells), axis=-1, ddof=1),
+               "hunting_hz": f_h, "u_median_200_m": u, "n_diverged": jnp.sum(diverged)}  # fmt: skip
+        return r, aux
 
 
 # --- building the problem ----------------------------------------------------------------------
@@ -381,21 +364,6 @@ def _start(params: VehicleParams, names, box, start) -> list[float]:
     return out
 
 
-def _plans(params, config, box, names) -> tuple[RunPlan, ...]:
-    """One plan per speed, its step stable for every value of the unknowns' box (corners)."""
-    plans = []
-    for v in SPEEDS_KMH:
-        step = default_step_m(params, v)
-        for n in names:
-            if n in TRACK_UNKNOWNS:
-                continue
-            for x in box[n]:
-                step = min(step, default_step_m(with_values(params, **{n: x}), v))
-        cfg = config if config.step_m is not None else dataclasses.replace(config, step_m=step)
-        plans.append(make_plan(cfg, params, [v]))
-    return tuple(plans)
-
-
 def check_identification(params, names, box, config: RunConfig, track: TrackSpec, n_seeds: int):
     """The per-speed plans of an identification, refused beyond the resource limits first.
 
@@ -404,7 +372,7 @@ def check_identification(params, names, box, config: RunConfig, track: TrackSpec
     ``n_seeds`` members with one forward-mode tangent per unknown (:mod:`railjax.common.resources`).
     """
     track.validate(config.length_m + config.lead_in_m, config.lead_in_m)
-    plans = _plans(params, config, box, names)
+    plans = stable_plans(config, params, {n: box[n] for n in names}, SPEEDS_KMH, per_speed=True)
     for plan in plans:
         resources.check_run(plan, what="identification", n_members=n_seeds, chunk=n_seeds,
                             dx_m=track.dx_m, tangents=len(names), keep_series=False,

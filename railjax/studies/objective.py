@@ -1,7 +1,10 @@
 """The tuning objective: named ride terms over Monte Carlo members, stability and flange penalties.
 
-A member that diverged contributes :data:`DIVERGED_PENALTY` in place of its terms with zero gradient
-(:func:`drop_nonfinite_cotangent` keeps its NaNs out of reverse mode). See
+An :class:`Objective` is the reduction of a
+:class:`railjax.studies.member_objective.MemberObjective` (hashable: part of the compile key). A
+member that diverged contributes :data:`DIVERGED_PENALTY` in place of its terms with zero gradient
+(selected away here; reverse mode drops its cotangents,
+:func:`railjax.studies.member_objective.drop_nonfinite_cotangent`). See
 :mod:`railjax.studies.tune` for the terms and their units.
 """
 
@@ -107,27 +110,46 @@ class Objective:
         """The names of the terms."""
         return tuple(k for k, _ in self.terms)
 
+    def __call__(self, metrics, model, values=None):
+        """``(loss, aux)`` of the members' metrics (the reduction; traceable).
 
-@jax.custom_vjp
-def drop_nonfinite_cotangent(x):
-    """Identity whose reverse pass replaces non-finite cotangents by zero.
-
-    Applied to each member's copy of the parameters: a diverged member's objective has zero
-    cotangent, but back-propagating it through the member's NaN states gives ``0 * nan = nan``,
-    which the sum over members would spread to every parameter.
-    """
-    return x
-
-
-def _drop_fwd(x):
-    return x, None
-
-
-def _drop_bwd(_, g):
-    return (jax.tree_util.tree_map(lambda a: jnp.where(jnp.isfinite(a), a, 0.0), g),)
-
-
-drop_nonfinite_cotangent.defvjp(_drop_fwd, _drop_bwd)
+        ``aux`` has the mean of each term over the members that ran through (NaN when none
+        did), the mean flange penalty, the number of diverged members, the largest ``|u|`` [m]
+        and, with a stability penalty, the soft growth rate [1/s] at ``min_critical_kmh`` and
+        the penalty.
+        """
+        diverged = metrics.diverged
+        rms = metrics.acc_rms
+        parts = {
+            "rms_worst": jnp.max(rms, axis=-1),
+            "rms_points": rms @ jnp.asarray(self.point_weights),
+        }
+        if metrics.assessment is not None:  # N_MV from the time loop (smooth percentile)
+            parts["nmv_worst"] = jnp.max(metrics.assessment.nmv_y_smooth, axis=-1)
+        member = sum(w * parts[k] for k, w in self.terms)
+        u = jnp.max(metrics.u_max, axis=-1)
+        flange = jnp.zeros_like(u)
+        if self.flange_weight > 0:
+            u_ref = self.flange_fraction * 0.5 * model.params.track.clearance
+            flange = self.flange_weight * jax.nn.softplus((u - u_ref) / self.flange_scale_m)
+        member = jnp.where(diverged, self.diverged_penalty, member + flange)
+        loss = jnp.mean(member)
+        n_ok = jnp.sum(~diverged)
+        aux = {
+            k: jnp.where(n_ok > 0, jnp.sum(jnp.where(diverged, 0.0, parts[k])), jnp.nan)
+            / jnp.maximum(n_ok, 1)
+            for k in self.names
+        }
+        aux["flange_penalty"] = jnp.mean(jnp.where(diverged, 0.0, flange))
+        aux["n_diverged"] = jnp.sum(diverged)
+        aux["u_max_m"] = jnp.max(jnp.where(diverged, 0.0, u))
+        if self.min_critical_kmh is not None:
+            g = soft_growth_rate(model, self.min_critical_kmh, self.critical_scale)
+            penalty = self.critical_weight * jax.nn.softplus(g / self.critical_scale)
+            loss = loss + penalty
+            aux["growth_rate_per_s"] = g
+            aux["critical_penalty"] = penalty
+        return loss, aux
 
 
 def soft_growth_rate(model, speed_kmh, scale: float) -> jax.Array:

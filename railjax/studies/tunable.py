@@ -2,7 +2,10 @@
 
 Each parameter ``p`` is handled in log space: without bounds ``p = p0 exp(z)``; with a box
 ``[lo, hi]`` (SI, ``0 < lo < hi``) ``log p = log lo + (log hi - log lo) sigmoid(z)``, a smooth
-bijection onto the open box. :func:`check_gradient` compares a gradient with central differences.
+bijection onto the open box. The names are vehicle parameters
+(:func:`railjax.model.params.parameter_names`) and, where a study allows it, the track parameters
+of :data:`TRACK_PARAMETERS`. :mod:`railjax.studies.member_objective` differentiates objectives
+in these coordinates.
 """
 
 from __future__ import annotations
@@ -24,15 +27,17 @@ from railjax.model.params import (
 )
 
 __all__ = [
-    "FORWARD_MAX_PARAMS",
+    "TRACK_PARAMETERS",
     "Tunable",
+    "make_tunable",
 ]
 
 
-FORWARD_MAX_PARAMS = 3
-"""``gradient_mode="auto"`` uses forward mode up to this many parameters, reverse mode above."""
-
-GRADIENT_MODES = ("auto", "forward", "reverse")
+TRACK_PARAMETERS = {
+    "alignment_scale": "factor on the track sigma of every member [1] (starts at 1)",
+}
+"""Named parameters that are not the car's: ``{name: meaning}``. ``alignment_scale`` multiplies
+the D1 sigma of every member's track (the synthesised realisation scales with it)."""
 
 
 # --- the parametrisation --------------------------------------------------------------------------
@@ -56,6 +61,11 @@ class Tunable:
     def size(self) -> int:
         """Number of tuned parameters."""
         return len(self.names)
+
+    @property
+    def box(self) -> dict[str, tuple[float, float] | None]:
+        """``{name: (lo, hi) or None}`` [SI]."""
+        return dict(zip(self.names, self.bounds, strict=True))
 
     @property
     def bounded(self) -> tuple[bool, ...]:
@@ -106,39 +116,60 @@ def tunable_values(bounded: tuple[bool, ...], arrays: dict, z) -> jax.Array:
     return jnp.where(jnp.asarray(bounded), boxed, free)
 
 
-def make_tunable(params: VehicleParams, names, bounds) -> Tunable:
-    """Validated :class:`Tunable` (bad names, duplicates, empty or non-positive bounds refused)."""
+def unit_of(name: str) -> str:
+    """The SI unit of a named parameter (``"1"`` for a track parameter)."""
+    return UNITS.get(name, "1")
+
+
+def make_tunable(
+    params: VehicleParams, names, bounds, *, start=None, track: bool = False, what: str = "tune"
+) -> Tunable:
+    """Validated :class:`Tunable` (bad names, duplicates, empty or non-positive bounds refused).
+
+    Args:
+        params: the starting car (the starting values, unless ``start`` gives them).
+        names: parameter names, in coordinate order.
+        bounds: ``{name: (lo, hi)}`` [SI] for the names that have a box (start inside it).
+        start: ``{name: value}`` [SI] starting values replacing the car's (1 for a track
+            parameter).
+        track: also accept the names of :data:`TRACK_PARAMETERS`.
+        what: the verb of the messages (``"tune"``: "... not tuned").
+    """
     if isinstance(names, str):
         names = (names,)
     names = tuple(names)
     if not names:
-        raise ConfigError("name at least one parameter to tune")
-    known = parameter_names()
+        raise ConfigError(f"name at least one parameter to {what}")
+    known = set(parameter_names()) | (set(TRACK_PARAMETERS) if track else set())
     unknown = [n for n in names if n not in known]
     if unknown:
-        raise ConfigError(unknown_parameters_message(unknown, " to tune"))
+        raise ConfigError(unknown_parameters_message(unknown, f" to {what}"))
     if len(set(names)) != len(names):
         raise ConfigError(f"parameter named twice in {', '.join(names)}")
     bounds = dict(bounds or {})
     stray = sorted(set(bounds) - set(names))
     if stray:
-        raise ConfigError(f"bounds given for parameter(s) not tuned: {', '.join(stray)}")
-    current = to_dict(params)
+        raise ConfigError(f"bounds given for parameter(s) not {what}d: {', '.join(stray)}")
+    start = dict(start or {})
+    stray = sorted(set(start) - set(names))
+    if stray:
+        raise ConfigError(f"start given for parameter(s) not {what}d: {', '.join(stray)}")
+    current = to_dict(params) | dict.fromkeys(TRACK_PARAMETERS, 1.0)
     init, box = [], []
     for n in names:
-        v = float(current[n])
-        if not v > 0:
-            raise ConfigError(f"{n} = {v:g} {UNITS[n]}: tuning in log space needs a positive value")
+        v = float(start.get(n, current[n]))
+        if not (math.isfinite(v) and v > 0):
+            raise ConfigError(f"{n} = {v:g} {unit_of(n)}: log coordinates need a positive value")
         b = bounds.get(n)
         if b is not None:
             lo, hi = (float(x) for x in b)
             if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi):
                 raise ConfigError(
-                    f"bounds of {n} must satisfy 0 < lo < hi [{UNITS[n]}], got {lo:g}:{hi:g}"
+                    f"bounds of {n} must satisfy 0 < lo < hi [{unit_of(n)}], got {lo:g}:{hi:g}"
                 )
             if not lo < v < hi:
                 raise ConfigError(
-                    f"{n} = {v:g} {UNITS[n]} lies outside its bounds {lo:g}:{hi:g}: start inside"
+                    f"{n} = {v:g} {unit_of(n)} lies outside its bounds {lo:g}:{hi:g}: start inside"
                 )
             b = (lo, hi)
         init.append(v)

@@ -47,14 +47,16 @@ plus two smooth penalties:
 :mod:`railjax.solve.integrate`) contributes :attr:`Objective.diverged_penalty` (10 m/s^2, about 30
 times the reference car's rms) in place of its terms, with zero gradient; its own NaNs never reach
 the optimiser (forward mode selects them away; reverse mode drops them per member, see
-:func:`drop_nonfinite_cotangent`).
+:func:`railjax.studies.member_objective.drop_nonfinite_cotangent`).
 
-**Gradients**: forward mode (one batched ``jax.jvp`` tangent per parameter; memory independent of
-the length, cost growing with the number of parameters) or reverse mode (``jax.grad`` through the
-checkpointed time loop of :func:`railjax.solve.integrate.integrate`; memory O(sqrt(steps)), cost
-independent of the number of parameters). ``"auto"`` picks forward mode up to
-:data:`FORWARD_MAX_PARAMS` parameters, the crossover measured by ``benchmarks/gradient_memory.py``
-(see ``benchmarks/README.md``).
+**Gradients** (:mod:`railjax.studies.member_objective`, the mechanism under tuning and
+identification): forward mode (one batched ``jax.jvp`` tangent per parameter; memory independent
+of the length, cost growing with the number of parameters) or reverse mode (``jax.grad`` through
+the checkpointed time loop of :func:`railjax.solve.integrate.integrate`; memory O(sqrt(steps)),
+cost independent of the number of parameters). ``"auto"`` picks forward mode up to
+:data:`~railjax.studies.member_objective.FORWARD_MAX_PARAMS` parameters, the crossover measured
+by ``benchmarks/gradient_memory.py`` (see ``benchmarks/README.md``). The run's step is stable for
+every car of the bounds' box (:func:`railjax.studies.member_objective.stable_plans`).
 
 **Flange model for gradients**: the exact dead-band flange spring (paper eq. (3)) is kinked at
 the half clearance; the gradient of the Monte Carlo mean is still usable, as measured in

@@ -1,8 +1,10 @@
 """A tuning problem: the car, the tuned parameters, the objective and the members it runs.
 
 :func:`tuning_problem` validates and builds it; :class:`TuningProblem` gives the objective, its
-gradient (forward or reverse mode) and their compiled programs; :func:`check_gradient` compares
-the gradient with central differences. :mod:`railjax.studies.tune` describes the objective.
+gradient (forward or reverse mode) and their compiled programs through its
+:class:`~railjax.studies.member_objective.MemberObjective` (the :class:`Objective` is the
+reduction); :func:`check_gradient` compares the gradient with central differences.
+:mod:`railjax.studies.tune` describes the objective.
 """
 
 from __future__ import annotations
@@ -11,10 +13,8 @@ import dataclasses
 import functools
 import math
 from collections.abc import Callable, Mapping, Sequence
-from typing import NamedTuple
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from railjax.common import resources
@@ -22,23 +22,13 @@ from railjax.common.checks import check_count, check_seeds
 from railjax.common.errors import ConfigError
 from railjax.common.precision import require_float64
 from railjax.common.units import check_speeds_kmh, kmh_to_ms
-from railjax.model.dynamics import prepare
-from railjax.model.params import (
-    VehicleParams,
-    with_values,
-)
+from railjax.model.params import VehicleParams
 from railjax.model.spectrum import quality_sigma
 from railjax.model.trackspec import TrackSpec
-from railjax.solve.plan import RunConfig, RunPlan, make_plan
-from railjax.solve.simulate import shard_batch, sweep_members
-from railjax.studies.objective import Objective, drop_nonfinite_cotangent, soft_growth_rate
-from railjax.studies.tunable import (
-    FORWARD_MAX_PARAMS,
-    GRADIENT_MODES,
-    Tunable,
-    make_tunable,
-    tunable_values,
-)
+from railjax.solve.plan import RunConfig, RunPlan
+from railjax.studies.member_objective import MemberObjective, gradient_mode, stable_plans
+from railjax.studies.objective import Objective
+from railjax.studies.tunable import Tunable, make_tunable
 
 __all__ = [
     "TuningProblem",
@@ -55,13 +45,13 @@ class TuningProblem:
     Attributes:
         params: the starting car.
         tunable: tuned parameters and their coordinates.
-        objective: what is minimised.
+        objective: what is minimised (the reduction of :attr:`member_objective`).
         speeds_kmh: speeds of the members [km/h].
         quality: track-quality label (``"QN2"`` or ``"sigma=..."``).
         sigma_m: D1-band standard deviation of the alignment [m].
         seeds: training seeds.
         validation_seeds: held-out seeds (never used for the gradient).
-        plan: static run layout of every member.
+        plan: static run layout of every member, stable for every car of the bounds' box.
         track: track synthesis settings.
         config: the run asked for.
     """
@@ -98,159 +88,42 @@ class TuningProblem:
         }
 
     @property
-    def static(self) -> _Static:
-        """What the compiled programs depend on (hashable): names, box flags, objective, run."""
-        return _Static(self.tunable.names, self.tunable.bounded, self.objective, self.plan,
-                       self.track)  # fmt: skip
+    def member_objective(self) -> MemberObjective:
+        """The objective as a :class:`MemberObjective` (its compiled programs, its gradients)."""
+        return MemberObjective(self.params, self.tunable, self.objective, (self.plan,),
+                               self.track, self.speeds_kmh, has_aux=True)  # fmt: skip
 
     def members(self, seeds) -> tuple[jax.Array, jax.Array, jax.Array]:
         """Flat ``(seeds, sigmas, speeds)`` of the members of ``seeds`` x speeds."""
-        s, v = np.meshgrid(np.asarray(seeds, dtype=np.int64), self.speeds_kmh, indexing="ij")
-        n = s.size
-        return shard_batch(
-            (jnp.asarray(s.ravel()), jnp.full(n, self.sigma_m), jnp.asarray(v.ravel())), n
-        )
+        return self.member_objective.members(seeds, self.sigma_m)
 
     def evaluate(self, z, members, *, per_member_params: bool = False):
-        """``(loss, aux)`` at ``z`` over ``members`` (pure; see the module docstring).
-
-        ``aux`` has the mean of each objective term over the members that ran through, the
-        number of diverged members, the largest ``|u|`` [m] and, with a stability penalty, the
-        soft growth rate [1/s] at ``min_critical_kmh`` and the penalty.
-        """
-        return _evaluate(self.static, self.params, self.tunable.arrays(), z, members,
-                         per_member_params)  # fmt: skip
+        """``(loss, aux)`` at ``z`` over ``members`` (pure; :meth:`Objective.__call__` for aux)."""
+        return self.member_objective.evaluate(z, members, per_member=per_member_params)
 
     def _mode(self, mode: str) -> str:
-        if mode not in GRADIENT_MODES:
-            raise ConfigError(f"gradient mode must be one of {', '.join(GRADIENT_MODES)}")
-        if mode == "auto":
-            return "forward" if self.tunable.size <= FORWARD_MAX_PARAMS else "reverse"
-        return mode
+        return gradient_mode(mode, self.tunable.size)
 
     def value_and_grad(self, mode: str = "auto") -> Callable:
-        """``(z, members) -> ((loss, aux), gradient)`` (pure; :meth:`compiled` for its jit)."""
-        return functools.partial(_value_and_grad, self.static, self._mode(mode), self.params,
-                                 self.tunable.arrays())  # fmt: skip
+        """``(z, members) -> ((loss, aux), gradient)`` in ``mode`` (compiled)."""
+        return functools.partial(self.member_objective.value_and_grad, mode=self._mode(mode))
 
     def loss_fn(self, members, mode: str = "auto") -> Callable:
-        """Scalar ``z -> loss`` over ``members`` whose ``jax.grad`` is computed in ``mode``.
-
-        Forward mode is wired in through ``jax.custom_vjp``, so a caller that asks for a
-        reverse-mode gradient (the ``optax`` line searches) gets the forward-mode one.
-        """
-        if self._mode(mode) == "reverse":
-            return lambda z: self.evaluate(z, members, per_member_params=True)[0]
-        vg = self.value_and_grad(mode)
-
-        @jax.custom_vjp
-        def loss(z):
-            return self.evaluate(z, members)[0]
-
-        def fwd(z):
-            (value, _), grad = vg(z, members)
-            return value, grad
-
-        loss.defvjp(fwd, lambda grad, ct: (ct * grad,))
-        return loss
+        """Scalar ``z -> loss`` over ``members``, ``jax.grad`` in ``mode`` (``MemberObjective``)."""
+        return self.member_objective.loss_fn(members, self._mode(mode))
 
     def compiled(self, kind: str, mode: str = "auto") -> Callable:
         """The compiled ``"loss"`` (``(z, members) -> (loss, aux)``) or ``"value_and_grad"``.
 
-        One program per :attr:`static` key, member count and mode, shared by every problem
-        that differs only in values: starting car, bounds, seeds, sigma, and speeds that keep
-        the plan's step.
+        One program per static key of :attr:`member_objective`, member count and mode, shared by
+        every problem that differs only in values: starting car, bounds, seeds, sigma, and
+        speeds that keep the plan's step.
         """
-        arrays = self.tunable.arrays()
         if kind == "loss":
-            return functools.partial(_loss_jit, self.static, self.params, arrays)
+            return self.member_objective.value
         if kind == "value_and_grad":
-            return functools.partial(_vg_jit, self.static, self._mode(mode), self.params, arrays)
+            return self.value_and_grad(mode)
         raise ValueError(f"kind must be 'loss' or 'value_and_grad', got {kind!r}")
-
-
-class _Static(NamedTuple):
-    names: tuple[str, ...]
-    bounded: tuple[bool, ...]
-    objective: Objective
-    plan: RunPlan
-    track: TrackSpec
-
-
-def _car(names, params: VehicleParams, values) -> VehicleParams:
-    return with_values(params, **{n: values[i] for i, n in enumerate(names)})
-
-
-def _evaluate(static: _Static, params, arrays, z, members, per_member_params=False):
-    """:meth:`TuningProblem.evaluate` as a pure function of arrays (``static`` hashable)."""
-    obj = static.objective
-    model = prepare(_car(static.names, params, tunable_values(static.bounded, arrays, z)))
-    seeds, sigmas, speeds = members
-    run_model = model
-    if per_member_params:  # reverse mode: each member's cotangent cleaned on its own
-        n = seeds.shape[0]
-        run_model = jax.tree_util.tree_map(
-            lambda a: drop_nonfinite_cotangent(jnp.broadcast_to(a, (n, *a.shape))), model
-        )
-    metrics, _ = sweep_members(static.plan, static.track, run_model, seeds, sigmas, speeds)
-    diverged = metrics.diverged
-    rms = metrics.acc_rms
-    parts = {
-        "rms_worst": jnp.max(rms, axis=-1),
-        "rms_points": rms @ jnp.asarray(obj.point_weights),
-    }
-    if static.plan.assess:  # N_MV from the time loop (smooth percentile)
-        parts["nmv_worst"] = jnp.max(metrics.assessment.nmv_y_smooth, axis=-1)
-    member = sum(w * parts[k] for k, w in obj.terms)
-    u = jnp.max(metrics.u_max, axis=-1)
-    flange = jnp.zeros_like(u)
-    if obj.flange_weight > 0:
-        u_ref = obj.flange_fraction * 0.5 * model.params.track.clearance
-        flange = obj.flange_weight * jax.nn.softplus((u - u_ref) / obj.flange_scale_m)
-    member = jnp.where(diverged, obj.diverged_penalty, member + flange)
-    loss = jnp.mean(member)
-    n_ok = jnp.sum(~diverged)
-    # Term means over the members that ran through (NaN when none did).
-    aux = {
-        k: jnp.where(n_ok > 0, jnp.sum(jnp.where(diverged, 0.0, parts[k])), jnp.nan)
-        / jnp.maximum(n_ok, 1)
-        for k in obj.names
-    }
-    aux["flange_penalty"] = jnp.mean(jnp.where(diverged, 0.0, flange))
-    aux["n_diverged"] = jnp.sum(diverged)
-    aux["u_max_m"] = jnp.max(jnp.where(diverged, 0.0, u))
-    if obj.min_critical_kmh is not None:
-        g = soft_growth_rate(model, obj.min_critical_kmh, obj.critical_scale)
-        penalty = obj.critical_weight * jax.nn.softplus(g / obj.critical_scale)
-        loss = loss + penalty
-        aux["growth_rate_per_s"] = g
-        aux["critical_penalty"] = penalty
-    return loss, aux
-
-
-def _value_and_grad(static: _Static, mode: str, params, arrays, z, members):
-    """``((loss, aux), gradient)`` in ``mode`` (``"forward"`` or ``"reverse"``)."""
-    if mode == "reverse":
-        return jax.value_and_grad(
-            lambda x: _evaluate(static, params, arrays, x, members, True), has_aux=True
-        )(z)
-
-    def push(t):
-        return jax.jvp(lambda x: _evaluate(static, params, arrays, x, members), (z,), (t,),
-                       has_aux=True)  # fmt: skip
-
-    # One batched tangent per parameter; the primal does not depend on them (out_axes None).
-    eye = jnp.eye(z.shape[0], dtype=z.dtype)
-    value, tangents, aux = jax.vmap(push, out_axes=(None, 0, None))(eye)
-    return (value, aux), tangents
-
-
-def _loss(static: _Static, params, arrays, z, members):
-    return _evaluate(static, params, arrays, z, members)
-
-
-_loss_jit = jax.jit(_loss, static_argnums=0)
-_vg_jit = jax.jit(_value_and_grad, static_argnums=(0, 1))
 
 
 def _series_for(objective: Objective, config: RunConfig) -> RunConfig:
@@ -398,13 +271,14 @@ def tuning_problem(
     seed0, _ = check_seeds(
         seed0, n_seeds + n_validation_seeds, count_name="n_seeds + n_validation_seeds"
     )
-    # The step must be stable for the starting car; a tuned damper that needs a finer step
-    # shows as a diverged member (penalised), never as a silently wrong one.
-    plan = make_plan(config, params, speeds)
+    # The step is stable for every car of the box (and the starting car); an unbounded value
+    # that needs a finer step shows as a diverged member (penalised), never as a silently wrong
+    # one.
+    (plan,) = stable_plans(config, params, tunable.box, speeds)
     track.validate(plan.track_length_m, config.lead_in_m)
     if "nmv_worst" in objective.names:
         _check_comfort_block(plan, speeds)
-    mode = "forward" if tunable.size <= FORWARD_MAX_PARAMS else "reverse"  # as "auto" picks
+    mode = gradient_mode("auto", tunable.size)
     n_speeds = len(speeds)
     _check_resources(plan, track, n_seeds * n_speeds, n_validation_seeds * n_speeds,
                      tunable.size, mode)  # fmt: skip
@@ -433,21 +307,8 @@ def check_gradient(problem: TuningProblem, z=None, *, mode: str = "auto", h: flo
 
     Returns ``{"gradient", "finite_difference", "rel_err", "h"}`` with ``rel_err`` the largest
     ``|g - fd|`` over the components divided by ``max |fd|`` (float64; ``h`` in log space, a
-    relative step of the parameter).
+    relative step of the parameter; :meth:`MemberObjective.check_gradient`).
     """
-    z = jnp.asarray(problem.tunable.z0() if z is None else z, dtype=jnp.float64)
+    z = problem.tunable.z0() if z is None else z
     members = problem.members(problem.seeds)
-    _, g = problem.compiled("value_and_grad", mode)(z, members)
-    loss = problem.compiled("loss")
-    g = np.asarray(g)
-    fd = np.empty_like(g)
-    for i in range(z.shape[0]):
-        e = jnp.zeros_like(z).at[i].set(h)
-        fd[i] = (float(loss(z + e, members)[0]) - float(loss(z - e, members)[0])) / (2 * h)
-    scale = max(float(np.max(np.abs(fd))), 1e-300)
-    return {
-        "gradient": g.tolist(),
-        "finite_difference": fd.tolist(),
-        "rel_err": float(np.max(np.abs(g - fd)) / scale),
-        "h": h,
-    }
+    return problem.member_objective.check_gradient(z, members, mode=problem._mode(mode), h=h)
