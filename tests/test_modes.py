@@ -19,7 +19,7 @@ from railjax.common.units import kmh_to_ms, ms_to_kmh
 from railjax.model import conventions as cv
 from railjax.model import linearise as linearise_mod
 from railjax.model.creep import contact_patch
-from railjax.model.linearise import KALKER, _jacobian_si, jacobian
+from railjax.model.linearise import KALKER, jacobian, jacobian_si
 from railjax.model.suspension import suspension_matrices
 
 
@@ -138,10 +138,11 @@ def test_critical_speed_is_a_zero_crossing(ref):
 
 
 def test_critical_speed_not_found_flags():
-    # Search below any plausible critical speed: flagged as stable, speed inf.
+    # Search below any plausible critical speed: flagged as stable, speed NaN (no crossing).
     p = railjax.load_preset()
     crit = critical_speed.find_critical_speed(p, 10.0, 40.0, n_grid=2)
-    assert not crit.found and crit.speed_kmh == math.inf and crit.margin < 0
+    assert not crit.found and math.isnan(crit.speed_kmh) and crit.margin < 0
+    assert not crit.unstable_at_v_min and math.isnan(critical_speed.critical_speed(p, 10.0, 40.0))
     assert (crit.v_min_kmh, crit.v_max_kmh) == (10.0, 40.0)
 
 
@@ -163,7 +164,7 @@ def test_speeds_in_kmh_match_the_si_core(ref):
     # at the same speed in m/s, and the mode sets report the speed they were asked for.
     model = railjax.model.dynamics.prepare(ref)
     a_kmh = np.asarray(jax.jit(jacobian)(model, 100.0))
-    a_si = np.asarray(jax.jit(_jacobian_si, static_argnums=2)(model, kmh_to_ms(100.0), KALKER))
+    a_si = np.asarray(jax.jit(jacobian_si, static_argnums=2)(model, kmh_to_ms(100.0), KALKER))
     # Same matrix up to the one rounding of the speed conversion (inside or outside jit).
     np.testing.assert_allclose(a_kmh, a_si, rtol=1e-13, atol=1e-13 * np.abs(a_si).max())
     res = modes_vs_speed(ref, [50.0, 150.0])

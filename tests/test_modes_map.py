@@ -80,6 +80,7 @@ def test_sets_without_a_crossing_are_flagged(params):
             railjax.with_values(params, conicity=c), 200.0, 400.0
         )
         assert (single.found, single.unstable_at_v_min) == (cm.found[k], cm.unstable_at_v_min[k])
+        assert math.isnan(single.speed_kmh) == (not single.found)  # one convention: NaN
         assert single.margin == pytest.approx(cm.margin[k], rel=1e-9, abs=1e-12)
         assert single.mode == cm.mode[k]
     rec = cm.records()

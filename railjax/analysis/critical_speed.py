@@ -2,8 +2,13 @@
 
 The growth rate is the largest real part of the non-neutral eigenvalues of the linearised car
 (:mod:`railjax.model.linearise`); a scan over speed brackets its zero crossing and bisection
-refines it. :func:`critical_speed_map` does the same for a batch of parameter sets in one
-compiled call.
+refines it. One search serves every caller: :func:`critical_speed_map` runs it for a batch of
+parameter sets in one compiled call, and :func:`find_critical_speed` (:func:`critical_speed`) is
+that map with one set.
+
+**No crossing in the search range** (the car stable up to ``v_max_kmh``, or already unstable at
+``v_min_kmh``): the speed is NaN and ``found`` False; ``unstable_at_v_min`` tells which side, and
+``margin`` is ``max Re lam`` [1/s] at the end of the range that was reached.
 """
 
 from __future__ import annotations
@@ -19,12 +24,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from railjax.analysis.modes import (
-    NEUTRAL_RTOL,
     ModeSet,
     Spectrum,
     mode_set,
     non_neutral_real_parts,
-    spectrum_at,
     spectrum_si,
 )
 from railjax.common.errors import ConfigError
@@ -50,29 +53,24 @@ from railjax.model.vary import (
 # --- critical speed ---------------------------------------------------------------------------
 
 
-def _max_real_part(lam: np.ndarray) -> np.ndarray:
-    """(...,) largest real part of the non-neutral eigenvalues of ``lam (..., 38)``."""
-    lam = np.atleast_2d(lam)
-    mag = np.abs(lam)
-    neutral = mag <= NEUTRAL_RTOL * np.max(mag, axis=-1, keepdims=True)
-    return np.max(np.where(neutral, -np.inf, lam.real), axis=-1)
-
-
 @dataclasses.dataclass(frozen=True)
 class CriticalSpeed:
     """Result of :func:`find_critical_speed`.
 
     Attributes:
-        speed_kmh: linear critical speed [km/h]; ``inf`` when none was found in the search range.
+        speed_kmh: linear critical speed [km/h]; NaN when no crossing lies in the search range
+            (``found`` False).
         found: whether a zero crossing of ``max Re lam`` was bracketed in
             ``[v_min_kmh, v_max_kmh]``.
-        unstable_at_v_min: the car is already unstable at the lowest speed searched
-            (``speed_kmh`` is then ``v_min_kmh``, ``found`` False).
+        unstable_at_v_min: the car is already unstable at the lowest speed searched (``found``
+            False, ``speed_kmh`` NaN: the critical speed lies below ``v_min_kmh``).
         v_min_kmh, v_max_kmh: the search range [km/h].
-        mode: body label of the least-damped mode at the critical speed (``""`` if not found).
-        frequency_hz: its damped frequency there [Hz] (0 for a real, divergent mode; nan if not
-            found).
-        margin: ``max Re lam`` [1/s] at ``v_max_kmh`` when not found (how far from instability).
+        mode: body label of the least-damped mode at the critical speed (at ``v_min_kmh`` when
+            unstable there; ``""`` when stable up to ``v_max_kmh``).
+        frequency_hz: its damped frequency there [Hz] (0 for a real, divergent mode; NaN when
+            stable up to ``v_max_kmh``).
+        margin: ``max Re lam`` [1/s] at ``v_max_kmh`` when stable, at ``v_min_kmh`` when unstable
+            there (how far from the crossing), 0 when found.
     """
 
     speed_kmh: float
@@ -85,32 +83,14 @@ class CriticalSpeed:
     margin: float
 
 
-def _check_search_range(v_min_kmh, v_max_kmh) -> None:
+def _check_search(v_min_kmh, v_max_kmh, n_grid, tol_kmh) -> None:
     check_speeds_kmh([v_min_kmh, v_max_kmh], name="critical-speed search range")
     if not v_min_kmh < v_max_kmh:
         raise ConfigError(
             f"critical-speed search needs v_min_kmh < v_max_kmh, got {v_min_kmh:g}, {v_max_kmh:g}"
         )
-
-
-def _scan(model, grid, options) -> np.ndarray:
-    """(n,) ``max Re lam`` at each speed of ``grid (n,)`` [m/s].
-
-    One call per speed of the compiled batch-of-one program: compiling a batch of ``n`` costs
-    seconds, the ``n`` calls a fraction of one.
-    """
-    return _max_real_part(np.stack([spectrum_at(model, v, options).eigenvalues for v in grid]))
-
-
-def _bisect(model, lo: float, hi: float, tol: float, options) -> float:
-    """Midpoint [m/s] of the bracket ``[lo, hi]`` of the zero crossing, narrowed to ``tol``."""
-    while hi - lo > tol:
-        mid = 0.5 * (lo + hi)
-        if _max_real_part(spectrum_at(model, mid, options).eigenvalues)[0] >= 0:
-            hi = mid
-        else:
-            lo = mid
-    return 0.5 * (lo + hi)
+    if int(n_grid) < 2 or not tol_kmh > 0:
+        raise ConfigError("critical-speed search needs n_grid >= 2 and tol_kmh > 0")
 
 
 def find_critical_speed(
@@ -127,39 +107,29 @@ def find_critical_speed(
     The largest real part over all non-neutral eigenvalues (oscillatory ones: hunting; real ones:
     divergence) is scanned on a uniform grid of ``n_grid`` speeds in ``[v_min_kmh, v_max_kmh]``,
     the first sign change is bracketed and refined by bisection to ``tol_kmh``. A window of
-    instability narrower than the grid step (about 5 km/h by default) can be missed.
+    instability narrower than the grid step (about 5 km/h by default) can be missed. This is
+    :func:`critical_speed_map` with one parameter set (the same program, batch of one); no
+    crossing in the range gives a NaN speed (module docstring).
 
     Args:
         params: vehicle parameters.
         v_min_kmh: lower end of the search range [km/h] (default 5 km/h).
         v_max_kmh: upper end [km/h] (default 600 km/h).
-        n_grid: grid points of the bracketing scan.
-        tol_kmh: width of the final bracket [km/h].
+        n_grid: grid points of the bracketing scan (>= 2).
+        tol_kmh: width of the final bracket [km/h] (> 0).
         options: static model choices (linear Kalker by default).
 
     Raises:
-        railjax.ConfigError: a search bound outside the accepted speeds, or
-            ``v_min_kmh >= v_max_kmh``.
+        railjax.ConfigError: a search bound outside the accepted speeds,
+            ``v_min_kmh >= v_max_kmh``, ``n_grid < 2`` or ``tol_kmh <= 0``.
     """
-    _check_search_range(v_min_kmh, v_max_kmh)
-    v_min, v_max, tol = kmh_to_ms(v_min_kmh), kmh_to_ms(v_max_kmh), kmh_to_ms(tol_kmh)
-    grid = np.linspace(v_min, v_max, int(n_grid))
-    model = prepare(params)
-    g = _scan(model, grid, options)
-    above = np.flatnonzero(g >= 0)
-    if g[0] >= 0:  # unstable from the start of the range
-        v_crit, found, margin = v_min, False, float(g[0])
-    elif above.size:
-        v_crit = _bisect(model, float(grid[above[0] - 1]), float(grid[above[0]]), tol, options)
-        found, margin = True, 0.0
-    else:
-        return CriticalSpeed(
-            math.inf, False, False, v_min_kmh, v_max_kmh, "", math.nan, float(g[-1])
-        )
-    mode, freq = _least_damped(_mode_set_at(model, v_crit, options))
-    return CriticalSpeed(
-        ms_to_kmh(v_crit), found, not found, v_min_kmh, v_max_kmh, mode, freq, margin
+    _check_search(v_min_kmh, v_max_kmh, n_grid, tol_kmh)
+    speed, found, unstable, mode, freq, margin = _search(
+        stack_sets([params]), v_min_kmh, v_max_kmh, n_grid, tol_kmh, options
     )
+    return CriticalSpeed(float(speed[0]), bool(found[0]), bool(unstable[0]), float(v_min_kmh),
+                         float(v_max_kmh), str(mode[0]), float(freq[0]),
+                         float(margin[0]))  # fmt: skip
 
 
 def critical_speed(
@@ -168,10 +138,10 @@ def critical_speed(
     v_max_kmh: float = SPEED_MAX_KMH,
     options: ModelOptions = KALKER,
 ) -> float:
-    """Linear critical speed [km/h], ``math.inf`` if stable up to ``v_max_kmh`` (600 by default).
+    """Linear critical speed [km/h]; NaN without a crossing in the range (5-600 km/h by default).
 
     See :func:`find_critical_speed` for the method and the details of the result (which mode,
-    whether the car is already unstable at ``v_min_kmh``).
+    whether the car is stable up to ``v_max_kmh`` or already unstable at ``v_min_kmh``).
 
     Example:
         >>> import railjax; _ = railjax.configure()
@@ -179,11 +149,6 @@ def critical_speed(
         True
     """
     return find_critical_speed(params, v_min_kmh, v_max_kmh, options=options).speed_kmh
-
-
-def _mode_set_at(model, speed, options) -> ModeSet:
-    """The :class:`ModeSet` at ``speed`` [m/s] (a point of the search)."""
-    return mode_set(ms_to_kmh(speed), spectrum_at(model, float(speed), options))
 
 
 def _least_damped(ms: ModeSet) -> tuple[str, float]:
@@ -197,7 +162,7 @@ def _least_damped(ms: ModeSet) -> tuple[str, float]:
 
 
 def _max_real_part_jnp(lam: jax.Array) -> jax.Array:
-    """Traced :func:`_max_real_part`: ``max Re lam`` [1/s] of the non-neutral ``lam (..., 38)``."""
+    """``max Re lam`` [1/s] of the non-neutral eigenvalues ``lam (..., 38)`` (traceable)."""
     return jnp.max(non_neutral_real_parts(lam), axis=-1)
 
 
@@ -221,9 +186,10 @@ class _Search(NamedTuple):
 def _critical_speed_map_jit(stacked, grid, tol, options):
     """Critical speeds [m/s] and flags of the ``(n_sets,)`` stacked parameter sets, one program.
 
-    ``grid (n_grid,)`` [m/s] is the bracketing scan and ``tol`` [m/s] the final bracket width: the
-    scan and bisection of :func:`find_critical_speed`, with the same grid points, brackets and
-    midpoints, every evaluation one vmapped call over all sets. Both run in one ``while_loop``
+    ``grid (n_grid,)`` [m/s] is the bracketing scan and ``tol`` [m/s] the final bracket width:
+    the scan (the first grid point at or above zero closes the bracket) and the bisection (the
+    half holding the sign change kept), every evaluation one vmapped call over all sets (one set
+    for :func:`find_critical_speed`). Both run in one ``while_loop``
     with one evaluation site: the first iterations put every set at ``grid[i]`` until each set has
     crossed zero or the grid ends, the next ones bisect each bracket still wider than ``tol``.
     Against a scan vmapped over sets and speeds followed by a bisection loop, XLA compiles the
@@ -402,13 +368,14 @@ def critical_speed_map(
 ) -> CriticalSpeedMap:
     """Linear critical speed of every parameter set of ``vary``, all sets in one compiled program.
 
-    The method of :func:`find_critical_speed` (a scan of ``max Re lam`` on ``n_grid`` speeds, the
+    The search of :func:`find_critical_speed` (a scan of ``max Re lam`` on ``n_grid`` speeds, the
     first sign change refined by bisection to ``tol_kmh``), batched: the sets are prepared with
-    ``jax.vmap(prepare)``, the scan is one vmapped evaluation over sets and speeds, and every
-    bisection step is one vmapped evaluation over all sets, inside one ``jit``; the labels at the
-    crossings come from one more vmapped call (the program :func:`modes_map` runs). New values of
-    the same design shape never recompile. Each set's result equals :func:`find_critical_speed` on
-    that set to the bisection tolerance.
+    ``jax.vmap(prepare)`` and every scan or bisection step is one vmapped evaluation over all
+    sets, inside one ``jit``; the labels at the crossings come from one more vmapped call (the
+    program :func:`modes_map` runs). New values of the same design shape never recompile.
+    :func:`find_critical_speed` is this search with one set: each set's result equals it on that
+    set to the bisection tolerance (in practice to rounding: the same grid points, brackets and
+    midpoints, only the batched eigenvalue routine's rounding differs).
 
     Args:
         params: the base vehicle parameters.
@@ -435,10 +402,35 @@ def critical_speed_map(
         >>> cm.speed_kmh.shape, bool(cm.speed_kmh[0] > cm.speed_kmh[1])
         ((2,), True)
     """
-    _check_search_range(v_min_kmh, v_max_kmh)
-    if int(n_grid) < 2 or not tol_kmh > 0:
-        raise ConfigError("critical-speed search needs n_grid >= 2 and tol_kmh > 0")
+    _check_search(v_min_kmh, v_max_kmh, n_grid, tol_kmh)
     design, stacked = _stacked_sets(params, vary)
+    speed, found, unstable, mode, freq, margin = _search(
+        stacked, v_min_kmh, v_max_kmh, n_grid, tol_kmh, options
+    )
+    shape = design.shape
+    return CriticalSpeedMap(
+        design=design,
+        speed_kmh=speed.reshape(shape),
+        found=found.reshape(shape),
+        unstable_at_v_min=unstable.reshape(shape),
+        mode=mode.reshape(shape),
+        frequency_hz=freq.reshape(shape),
+        margin=margin.reshape(shape),
+        v_min_kmh=float(v_min_kmh),
+        v_max_kmh=float(v_max_kmh),
+        tol_kmh=float(tol_kmh),
+        options=options,
+    )
+
+
+def _search(stacked: VehicleParams, v_min_kmh, v_max_kmh, n_grid, tol_kmh, options):
+    """The search of every set of ``stacked`` (leaves ``(n_sets, ...)``), as numpy arrays.
+
+    Returns ``(speed_kmh, found, unstable_at_v_min, mode, frequency_hz, margin)``, each
+    ``(n_sets,)``, the speed NaN where not found (module docstring). One compiled search
+    (:func:`_critical_speed_map_jit`) and one compiled labelling call at the crossings (the
+    program :func:`modes_map` runs), whatever the number of sets.
+    """
     grid = np.linspace(kmh_to_ms(v_min_kmh), kmh_to_ms(v_max_kmh), int(n_grid))
     tol = jnp.asarray(kmh_to_ms(float(tol_kmh)), dtype=jnp.float64)
     out = _critical_speed_map_jit(stacked, jnp.asarray(grid), tol, options)
@@ -447,27 +439,16 @@ def critical_speed_map(
         np.asarray, _spectra_over_sets_jit(stacked, jnp.asarray(speed), options)
     )
     modes, freqs = [], []
-    for i in range(design.n_sets):
+    for i in range(speed.shape[0]):
         if found[i] or unstable[i]:
             mode, freq = _least_damped(mode_set(ms_to_kmh(speed[i]), _set_spectrum(spec, i)))
         else:
             mode, freq = "", math.nan
         modes.append(mode)
         freqs.append(freq)
-    shape = design.shape
-    return CriticalSpeedMap(
-        design=design,
-        speed_kmh=np.where(found, ms_to_kmh(speed), np.nan).reshape(shape),
-        found=found.reshape(shape),
-        unstable_at_v_min=unstable.reshape(shape),
-        mode=np.array(modes, dtype=object).reshape(shape),
-        frequency_hz=np.array(freqs, dtype=float).reshape(shape),
-        margin=margin.reshape(shape),
-        v_min_kmh=float(v_min_kmh),
-        v_max_kmh=float(v_max_kmh),
-        tol_kmh=float(tol_kmh),
-        options=options,
-    )
+    speed_kmh = np.where(found, ms_to_kmh(speed), np.nan)
+    return (speed_kmh, found, unstable, np.array(modes, dtype=object),
+            np.array(freqs, dtype=float), margin)  # fmt: skip
 
 
 @dataclasses.dataclass(frozen=True)

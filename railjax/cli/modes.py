@@ -102,7 +102,7 @@ def _json_doc(speeds_kmh, result, crit) -> dict:
         "speed_kmh": speeds_kmh.tolist(),
         "modes": [ms.records() for ms in result.mode_sets],
         "max_real_part": [ms.max_real_part for ms in result.mode_sets],
-        "critical_speed_kmh": crit.speed_kmh if crit.found or crit.unstable_at_v_min else None,
+        "critical_speed_kmh": crit.speed_kmh if crit.found else None,  # null: no crossing
         "critical_mode": crit.mode or None,
         "critical_frequency_hz": crit.frequency_hz if crit.found else None,
         "unstable_at_search_start": crit.unstable_at_v_min,
