@@ -12,8 +12,10 @@ line's ``--help``) stays fast and changes nothing in your process until you call
 
 Runs: :func:`simulate` (one track, one speed), :func:`sweep` (qualities x speeds x seeds, and
 parameter designs). Linear analysis: :func:`modes`, :func:`critical_speed`. Studies:
-:func:`tuning_problem` and :func:`tune` (gradient descent on a ride objective),
-:func:`identify` (fit unknown parameters to published observables). The layers underneath
+:func:`member_objective` (a differentiable objective of named parameters over Monte Carlo
+members, the mechanism under the next two), :func:`tuning_problem` and :func:`tune` (gradient
+descent on a ride objective), :func:`identify` (fit unknown parameters to published
+observables). The layers underneath
 (:mod:`railjax.model`, :mod:`railjax.analysis`, :mod:`railjax.solve`, :mod:`railjax.io`,
 :mod:`railjax.studies`) are public too; README's layout section is their map.
 """
@@ -46,6 +48,8 @@ _LAZY = {
     "modes": "railjax.analysis.modes",
     "critical_speed": "railjax.analysis.critical_speed",
     # studies
+    "member_objective": "railjax.studies.member_objective",
+    "MemberObjective": "railjax.studies.member_objective",
     "tuning_problem": "railjax.studies.tuning_problem",
     "check_gradient": "railjax.studies.tuning_problem",
     "tune": "railjax.studies.tune",

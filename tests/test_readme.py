@@ -3,7 +3,7 @@
 import re
 from pathlib import Path
 
-import jax
+import numpy as np
 import pytest
 
 README = Path(__file__).resolve().parent.parent / "README.md"
@@ -18,11 +18,14 @@ def _block_after(heading: str) -> str:
 @pytest.mark.slow
 def test_readme_gradient_snippet_runs_and_matches_finite_differences():
     code = _block_after("### The differentiable core")
-    assert "jax.grad" in code and "sweep_members" in code  # the snippet the README shows
+    # The snippet the README shows: a user's reduction through the facade's member_objective.
+    assert "railjax.member_objective" in code and "value_and_grad" in code
     namespace: dict = {}
     exec(compile(code, str(README), "exec"), namespace)  # noqa: S102 (its assert: g vs FD 1e-5)
-    g, c, mean_rms = namespace["g"], namespace["c"], namespace["mean_rms"]
-    assert g != 0.0
-    # Forward mode differentiates the same program: it agrees with reverse mode to round-off.
-    _, forward = jax.jit(lambda x: jax.jvp(mean_rms, (x,), (1.0,)))(c)
-    assert float(forward) == pytest.approx(float(g), rel=1e-10)
+    g, objective, z, members = (namespace[k] for k in ("g", "objective", "z", "members"))
+    assert np.all(np.asarray(g) != 0.0)
+    fd = np.asarray(namespace["fd"], dtype=float)
+    np.testing.assert_allclose(np.asarray(g), fd, rtol=1e-5, atol=0)  # the snippet's check
+    # Reverse mode differentiates the same program: it agrees with forward mode to round-off.
+    _, reverse = objective.value_and_grad(z, members, mode="reverse")
+    np.testing.assert_allclose(np.asarray(reverse), np.asarray(g), rtol=1e-10, atol=0)
