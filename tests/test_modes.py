@@ -159,10 +159,11 @@ def test_critical_speed_is_a_zero_crossing(ref):
 
 
 def test_critical_speed_not_found_flags():
-    # Search below any plausible critical speed: flagged as stable, speed inf.
+    # Search below any plausible critical speed: flagged as stable, speed NaN (no crossing).
     p = railjax.load_preset()
     crit = critical_speed.find_critical_speed(p, 10.0, 40.0, n_grid=2)
-    assert not crit.found and crit.speed_kmh == math.inf and crit.margin < 0
+    assert not crit.found and math.isnan(crit.speed_kmh) and crit.margin < 0
+    assert not crit.unstable_at_v_min and math.isnan(critical_speed.critical_speed(p, 10.0, 40.0))
     assert (crit.v_min_kmh, crit.v_max_kmh) == (10.0, 40.0)
 
 

@@ -25,7 +25,7 @@ import jax
 import numpy as np
 
 from railjax.common import resources
-from railjax.common.checks import check_flag, check_number, check_numbers, check_seeds
+from railjax.common.checks import check_count, check_flag, check_number, check_numbers, check_seeds
 from railjax.common.errors import ConfigError
 from railjax.common.precision import require_float64
 from railjax.common.units import check_speeds_kmh
@@ -44,6 +44,7 @@ from railjax.solve.plan import (
     RunConfig,
     RunPlan,
     make_plan,
+    plan_for_sets,
 )
 from railjax.solve.simulate import config_with, hunting_band_centres, warn_single_device
 
@@ -108,24 +109,13 @@ def _levels(qualities, vmax_kmh, sigmas_m) -> tuple[np.ndarray, tuple[str, ...]]
     return sig, tuple(qualities)
 
 
-def _count(name: str, value) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
-        raise ConfigError(f"{name} must be a whole number >= 1, got {value!r}")
-    return int(value)
-
-
 def _models_and_plan(params, design, config, speeds):
     """The prepared model(s) and the plan stable for every parameter set (the smallest step)."""
     if design is None:
         return prepare(params), make_plan(config, params, speeds)
     sets = parameter_sets(params, design)
     models = jax.jit(jax.vmap(prepare))(stack_sets(sets))
-    return jax.tree_util.tree_map(np.asarray, models), _plan_for(sets, config, speeds)
-
-
-def _plan_for(sets, config, speeds) -> RunPlan:
-    """The plan stable at ``speeds`` for every parameter set (the smallest step)."""
-    return min((make_plan(config, p, speeds) for p in sets), key=lambda pl: pl.step_m)
+    return jax.tree_util.tree_map(np.asarray, models), plan_for_sets(config, sets, speeds)
 
 
 COMPILE_COST_STEPS = 2.0e6
@@ -259,9 +249,9 @@ def sweep(
         raise ConfigError(f"track must be a TrackSpec, got {type(track).__name__}")
     vmax_kmh = check_number(vmax_kmh, "vmax_kmh", unit="km/h", finite=False)  # kind; range: UIC 518
     sig, labels = _levels(qualities, vmax_kmh, sigmas_m)
-    n_seeds = _count("n_seeds", n_seeds)
+    n_seeds = check_count("n_seeds", n_seeds)
     if chunk_size is not None:
-        chunk_size = _count("chunk_size", chunk_size)
+        chunk_size = check_count("chunk_size", chunk_size)
     seed0, n_seeds = check_seeds(seed0, n_seeds)
     speeds = check_speeds_kmh(speeds_kmh, name="speeds_kmh")
     progress = check_flag(progress, "progress")
@@ -379,14 +369,14 @@ def _grouped_plans(sets, config, speeds, plan, members_per_speed, mode):
         config = dataclasses.replace(config, save_spacing_m=plan.save_spacing_m, save_rate_hz=None)
 
     def plan_at(v):
-        return _plan_for(sets, config, [v])
+        return plan_for_sets(config, sets, [v])
 
     groups = speed_groups(plan_at, speeds, members_per_speed, mode)
     if len(groups) == 1:
         return groups, [plan] * len(speeds)
     plans = [None] * len(speeds)
     for group in groups:
-        group_plan = _plan_for(sets, config, speeds[group])
+        group_plan = plan_for_sets(config, sets, speeds[group])
         for i in group:
             plans[i] = group_plan
     if plan.save and not all(_same_save_grid(plan, p) for p in plans):
