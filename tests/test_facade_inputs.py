@@ -62,7 +62,7 @@ def nothing_runs(monkeypatch):
         (railjax.solve.simulate, "_integrate_jit"),
         (railjax.solve.sweep, "run_chunks"),
         (railjax.analysis.modes, "_spectra_jit"),
-        (railjax.analysis.critical_speed, "_scan"),
+        (railjax.analysis.critical_speed, "_search"),
         (railjax.studies.tune, "minimise"),
         (railjax.studies.tune, "check_gradient"),
         (railjax.studies.identification, "_weighed"),
