@@ -17,6 +17,27 @@ railjax.configure(host_devices=2, cache_dir=CACHE_DIR)
 os.environ.setdefault("RAILJAX_SMALL", "1")
 
 
+# Files whose tests are independent runs (a script, a notebook, a command each): their tests are
+# spread over the workers one by one. Every other file stays on one worker (its module fixtures
+# are computed once). Balances the two workers; the compilation cache shares what both compile.
+SPREAD = {
+    "test_benchmarks.py",
+    "test_notebooks.py",
+    "test_cli_simulate.py",
+    "test_bad_inputs.py",
+    "test_distributed.py",
+    "test_exponential.py",
+    "test_readme.py",
+    "test_layout.py",
+}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.path.name not in SPREAD:
+            item.add_marker(pytest.mark.xdist_group(item.path.name))
+
+
 @pytest.fixture(scope="session")
 def params():
     """The reference car (preset dumitriu2016), shared by the test modules."""

@@ -249,20 +249,11 @@ def sweep(
         raise ConfigError(f"track must be a TrackSpec, got {type(track).__name__}")
     vmax_kmh = check_number(vmax_kmh, "vmax_kmh", unit="km/h", finite=False)  # kind; range: UIC 518
     sig, labels = _levels(qualities, vmax_kmh, sigmas_m)
-    n_seeds = check_count("n_seeds", n_seeds)
-    if chunk_size is not None:
-        chunk_size = check_count("chunk_size", chunk_size)
-    seed0, n_seeds = check_seeds(seed0, n_seeds)
+    seed0, n_seeds = check_seeds(seed0, check_count("n_seeds", n_seeds))
     speeds = check_speeds_kmh(speeds_kmh, name="speeds_kmh")
-    progress = check_flag(progress, "progress")
-    keep_checkpoint = check_flag(keep_checkpoint, "keep_checkpoint")
-    for name, flag in (("group_speeds", group_speeds), ("distribute", distribute)):
-        if flag not in (None, True, False):
-            raise ConfigError(f"{name} must be None, True or False, got {flag!r}")
-    if distribute is None:
-        distribute = distributed.process_count() > 1
-    if distribute and checkpoint is not None:  # every process would write the same directory
-        raise ConfigError("a checkpoint does not combine with a sweep split over processes yet")
+    chunk_size, progress, keep_checkpoint, distribute = _check_run_switches(
+        chunk_size, progress, keep_checkpoint, group_speeds, distribute, checkpoint
+    )
     design = None if vary is None else parameter_design(vary)
     model, plan = _models_and_plan(params, design, config, speeds)
     track.validate(plan.track_length_m, config.lead_in_m)
@@ -274,19 +265,7 @@ def sweep(
 
     seeds = np.arange(int(seed0), int(seed0) + n_seeds)
     lead = (design.shape if design else ()) + (len(sig), len(speeds), len(seeds))
-    n_sets = design.n_sets if design else 1
-    g_set, g_sig, g_speed, g_seed = np.meshgrid(
-        np.arange(n_sets), sig, speeds, seeds, indexing="ij"
-    )
-    g_fh = _sweep_hunting(params, design, speeds, plan)[:, None, :, None] + 0.0 * g_sig
-    g_iv = np.broadcast_to(np.arange(len(speeds))[None, None, :, None], g_sig.shape).ravel()
-    flat = [
-        g_set.ravel(),
-        g_seed.ravel().astype(np.int64),
-        g_sig.ravel(),
-        g_speed.ravel(),
-        g_fh.ravel(),
-    ]
+    flat, g_iv = _member_grid(params, design, sig, speeds, seeds, plan)
     sets = [params] if design is None else parameter_sets(params, design)
     groups, plans = _grouped_plans(sets, config, speeds, plan, g_iv.size // len(speeds),
                                    group_speeds)  # fmt: skip
@@ -348,6 +327,44 @@ def sweep(
         design=design,
         plans=tuple(plans),
     )
+
+
+def _check_run_switches(chunk_size, progress, keep_checkpoint, group_speeds, distribute,
+                        checkpoint):  # fmt: skip
+    """:func:`sweep`'s switches checked: ``(chunk_size, progress, keep_checkpoint, distribute)``."""
+    if chunk_size is not None:
+        chunk_size = check_count("chunk_size", chunk_size)
+    progress = check_flag(progress, "progress")
+    keep_checkpoint = check_flag(keep_checkpoint, "keep_checkpoint")
+    for name, flag in (("group_speeds", group_speeds), ("distribute", distribute)):
+        if flag not in (None, True, False):
+            raise ConfigError(f"{name} must be None, True or False, got {flag!r}")
+    if distribute is None:
+        distribute = distributed.process_count() > 1
+    if distribute and checkpoint is not None:  # every process would write the same directory
+        raise ConfigError("a checkpoint does not combine with a sweep split over processes yet")
+    return chunk_size, progress, keep_checkpoint, distribute
+
+
+def _member_grid(params, design, sig, speeds, seeds, plan):
+    """The sweep's members, flat in ``(set, quality, speed, seed)`` order, and each one's speed.
+
+    Returns ``([set index, seed, sigma, speed, hunting frequency], speed index)``, each ``(n,)``.
+    """
+    n_sets = design.n_sets if design else 1
+    g_set, g_sig, g_speed, g_seed = np.meshgrid(
+        np.arange(n_sets), sig, speeds, seeds, indexing="ij"
+    )
+    g_fh = _sweep_hunting(params, design, speeds, plan)[:, None, :, None] + 0.0 * g_sig
+    g_iv = np.broadcast_to(np.arange(len(speeds))[None, None, :, None], g_sig.shape).ravel()
+    flat = [
+        g_set.ravel(),
+        g_seed.ravel().astype(np.int64),
+        g_sig.ravel(),
+        g_speed.ravel(),
+        g_fh.ravel(),
+    ]
+    return flat, g_iv
 
 
 def _chunk(chunk_size: int | None, plan: RunPlan, n_members: int, dx_m) -> int:
