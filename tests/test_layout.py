@@ -7,8 +7,10 @@ source (module level and inside functions alike), so a new upward import or cycl
 """
 
 import ast
+import re
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -116,6 +118,33 @@ def test_no_module_is_over_about_600_lines():
         m: n for m, p in _modules() if (n := len(p.read_text().splitlines())) > MAX_MODULE_LINES
     }
     assert not long, long
+
+
+# Imported names provided by another declared distribution.
+PROVIDED_BY = {"jaxlib": "jax"}
+
+
+def test_every_third_party_import_is_a_declared_dependency():
+    # Any import (module level or inside a function) outside the standard library must be
+    # installed with the package, not only with the test extra.
+    pyproject = tomllib.loads((ROOT.parent / "pyproject.toml").read_text())
+    declared = {re.split(r"[<>=!~\[; ]", d, maxsplit=1)[0].lower()
+                for d in pyproject["project"]["dependencies"]}  # fmt: skip
+    missing = []
+    for module, path in _modules():
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                tops = [a.name.split(".")[0] for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and not node.level:
+                tops = [(node.module or "").split(".")[0]]
+            else:
+                continue
+            for top in tops:
+                if top in sys.stdlib_module_names or top == "railjax":
+                    continue
+                if PROVIDED_BY.get(top, top).lower() not in declared:
+                    missing.append(f"{module}:{node.lineno} imports {top}")
+    assert not missing, "\n".join(missing)
 
 
 @pytest.mark.parametrize("name", sorted(railjax.__all__))
