@@ -29,3 +29,28 @@ def patch(params):
     from railjax.model.creep import contact_patch
 
     return jax.jit(contact_patch)(params)
+
+
+@pytest.fixture
+def no_work(monkeypatch):
+    """Replace every stage that would allocate or compile by one that fails the test."""
+    import scipy.interpolate
+
+    import railjax.model.track
+    import railjax.solve.sweep
+    import railjax.studies.paper.study
+    import railjax.studies.tune
+
+    def boom(*args, **kwargs):
+        raise AssertionError("the guard should have refused before this stage")
+
+    for module, name in [
+        (railjax.model.track, "_grid_sizes"),
+        (scipy.interpolate, "CubicSpline"),
+        (railjax.solve.sweep, "run_chunks"),
+        (railjax.solve.simulate, "_integrate_jit"),
+        (railjax.solve.simulate, "_many_jit"),
+        (railjax.studies.tune, "minimise"),
+        (railjax.studies.paper.study, "reference_sweep"),
+    ]:
+        monkeypatch.setattr(module, name, boom)

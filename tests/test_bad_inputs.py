@@ -603,32 +603,7 @@ def test_subprocess_bad_preset_is_one_line(tmp_path):
 #
 # Every case is cheap by construction: the guard runs before the first array of the job, and the
 # fixture below makes any later stage (track synthesis, the compiled chunks, the tuner, the
-# paper's sweep) fail the test loudly instead of allocating.
-
-
-@pytest.fixture
-def no_work(monkeypatch):
-    """Replace every stage that would allocate or compile by one that fails the test."""
-    import scipy.interpolate
-
-    import railjax.model.track
-    import railjax.solve.sweep
-    import railjax.studies.paper.study
-    import railjax.studies.tune
-
-    def boom(*args, **kwargs):
-        raise AssertionError("the guard should have refused before this stage")
-
-    for module, name in [
-        (railjax.model.track, "_grid_sizes"),
-        (scipy.interpolate, "CubicSpline"),
-        (railjax.solve.sweep, "run_chunks"),
-        (railjax.solve.simulate, "_integrate_jit"),
-        (railjax.solve.simulate, "_many_jit"),
-        (railjax.studies.tune, "minimise"),
-        (railjax.studies.paper.study, "reference_sweep"),
-    ]:
-        monkeypatch.setattr(module, name, boom)
+# paper's sweep) fail the test loudly instead of allocating (the ``no_work`` fixture, conftest.py).
 
 
 def _csv(tmp_path, distances, name="far.csv") -> Path:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
 from pathlib import Path
 from typing import Any, NoReturn
@@ -163,38 +162,60 @@ def add_memory_argument(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _writable_dir(d: Path) -> bool:
-    d = d if str(d) else Path(".")
-    return d.is_dir() and os.access(d, os.W_OK | os.X_OK)
+def _reason(exc: OSError) -> str:
+    return exc.strerror or str(exc)
 
 
 def check_output_file(option: str, path: Path | None) -> None:
-    """Refuse (CliError), before any work, a file ``path`` that cannot be written."""
+    """Refuse (CliError), before any work, a file ``path`` that cannot be written.
+
+    The proof is :func:`railjax.common.safeio.check_writable`: a temporary file created and
+    removed in its directory.
+    """
+    from railjax.common.safeio import NotWritableError, check_writable
+
     if path is None:
         return
-    if path.is_dir():
-        raise CliError(f"cannot write {option} {path}: it is a directory")
-    if not _writable_dir(path.parent):
-        raise CliError(f"cannot write {option} {path}: directory missing or not writable")
-    if path.exists() and not os.access(path, os.W_OK):
-        raise CliError(f"cannot write {option} {path}: file not writable")
+    try:
+        check_writable(path)
+    except NotWritableError as exc:
+        raise CliError(
+            f"cannot write {option} {path}: {exc.filename} is not writable ({_reason(exc)})"
+        ) from None
+    except IsADirectoryError:
+        raise CliError(f"cannot write {option} {path}: it is a directory") from None
+    except (FileNotFoundError, NotADirectoryError) as exc:
+        raise CliError(
+            f"cannot write {option} {path}: directory {exc.filename} missing or not a directory"
+        ) from None
+    except PermissionError:
+        raise CliError(f"cannot write {option} {path}: file not writable") from None
 
 
 def check_output_dir(option: str, path: Path | None) -> None:
     """Refuse (CliError) a directory ``path`` that neither is nor can be made writable.
 
     A missing directory is made later (with its parents): its nearest existing ancestor must
-    be a writable directory.
+    be a writable directory. The proof is :func:`railjax.common.safeio.check_writable`: a
+    temporary file created and removed in the directory (or that ancestor).
     """
+    from railjax.common.safeio import NotWritableError, check_writable
+
     if path is None:
         return
     if path.exists() and not path.is_dir():
         raise CliError(f"{option} must be a directory, {path} is a file")
-    parent = path
-    while not parent.exists() and parent != parent.parent:
-        parent = parent.parent if str(parent.parent) else Path(".")
-    if not _writable_dir(parent):
-        raise CliError(f"cannot write in {option} {path}: {parent} is not a writable directory")
+    try:
+        check_writable(path, directory=True)
+    except NotADirectoryError as exc:
+        raise CliError(
+            f"cannot write in {option} {path}: {exc.filename} is not a writable directory"
+        ) from None
+    except NotWritableError as exc:
+        raise CliError(
+            f"cannot write in {option} {path}: {exc.filename} is not a writable directory "
+            f"({_reason(exc)})"
+        ) from None
 
 
 def add_distributed_arguments(parser: argparse.ArgumentParser) -> None:

@@ -101,6 +101,8 @@ def _check_args(args) -> None:
         raise CliError(f"--length-m must be a positive number, got {args.length_m:g}")
     check_output_dir("--out", args.out)
     ckpt = checkpoint_dir(args.out)
+    if args.checkpoint or args.resume:
+        check_output_dir("--checkpoint", ckpt)
     if ckpt.exists() and not args.resume:
         raise CliError(
             f"{ckpt} holds the checkpoint of an interrupted study: add --resume to continue "

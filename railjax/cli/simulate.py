@@ -199,6 +199,8 @@ def _check_args(args) -> None:
     if is_main():  # the one process that writes (other hosts may not see its paths)
         check_output_file("--out", args.out)
         check_output_dir("--plot", args.plot)
+        if args.checkpoint or args.resume:
+            check_output_dir("--checkpoint", checkpoint_dir(args.out))
 
 
 def _check_resources(plan, n_members: int, chunk_size: int | None) -> None:

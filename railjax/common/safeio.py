@@ -6,6 +6,11 @@ and renamed over the target (:func:`os.replace`), so a reader, or the next run, 
 previous file or the whole new one. A temporary left by a killed writer (its process gone) is
 deleted by the next write of the same target (:func:`remove_stale`) and never read.
 
+:func:`check_writable` proves, before a job starts, that a file or a directory can be written
+there: it creates and removes a temporary in the target's directory, which catches what the
+permission bits do not say (a read-only or full file system, ``/proc``, a root process on a
+read-only mount).
+
 The write holds :func:`critical`, a process-wide lock: the command line's signal handling
 (:mod:`railjax.cli.signals`) takes it before ending the process, so a signal never stops a
 write between its temporary and its rename.
@@ -24,13 +29,16 @@ Example:
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import threading
 from collections.abc import Iterator
 from pathlib import Path
 
 __all__ = [
+    "NotWritableError",
     "atomic_path",
+    "check_writable",
     "critical",
     "live_temporaries",
     "remove_stale",
@@ -143,6 +151,89 @@ def atomic_path(path: str | os.PathLike, *, durable: bool = True) -> Iterator[Pa
             raise
         finally:
             _LIVE.discard(tmp)
+
+
+class NotWritableError(OSError):
+    """:func:`check_writable`'s probe failed: no file can be written in ``filename`` (a directory).
+
+    ``errno`` and ``strerror`` are the probe's (``EACCES``, ``EROFS``, ``ENOSPC``, ...).
+    """
+
+
+def _existing_ancestor(path: Path) -> Path:
+    """``path`` or its nearest ancestor that exists (``.`` for a relative path's top)."""
+    while not path.exists() and path != path.parent:
+        path = path.parent if str(path.parent) else Path(".")
+    return path
+
+
+def _probe(directory: Path, name: str) -> None:
+    """Create ``directory/name``, write and flush one byte, and remove it (errors: OSError)."""
+    tmp = directory / name
+    with _LOCK:  # a signal does not end the process between the creation and the removal
+        _LIVE.add(tmp)
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+            try:
+                os.write(fd, b"\0")  # a full file system may accept the creation, not a block
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+                with contextlib.suppress(FileNotFoundError):
+                    tmp.unlink()
+        finally:
+            _LIVE.discard(tmp)
+
+
+def check_writable(path: str | os.PathLike, *, directory: bool = False) -> Path:
+    """Prove that ``path`` can be written, before any work: create and remove a temporary there.
+
+    A file (the default) is written in its directory, which must exist; an existing ``path``
+    must be a writable file. A ``directory`` is written into, and made (with its parents) when
+    missing: an existing ``path`` must be a directory, else its nearest existing ancestor is
+    where it would be made. The probe, a temporary file named as :func:`temporary_name` names
+    them, is created, one byte written and flushed to disk, and removed; it fails where the
+    permission bits would pass: a read-only or full file system, ``/proc``, a root process on a
+    read-only mount.
+
+    Returns:
+        The directory the probe was written in.
+
+    Raises:
+        IsADirectoryError: a file ``path`` that is a directory.
+        NotADirectoryError: a ``directory`` that is a file, or a file on the way to it.
+        FileNotFoundError: a file's directory that does not exist.
+        PermissionError: an existing file that is not writable.
+        NotWritableError: (an OSError) the probe failed; ``filename`` is the directory.
+
+    Example:
+        >>> import pathlib, tempfile
+        >>> d = pathlib.Path(tempfile.mkdtemp())
+        >>> check_writable(d / "out" / "figs", directory=True) == d, list(d.iterdir())
+        (True, [])
+    """
+    path = Path(path)
+    if directory:
+        where = _existing_ancestor(path)
+        if not where.is_dir():
+            raise NotADirectoryError(errno.ENOTDIR, "not a directory", str(where))
+        name = ".railjax-probe" if where == path else path.relative_to(where).parts[0]
+    else:
+        if path.is_dir():
+            raise IsADirectoryError(errno.EISDIR, "is a directory", str(path))
+        where = path.parent if str(path.parent) else Path(".")
+        if not where.exists():
+            raise FileNotFoundError(errno.ENOENT, "no such directory", str(where))
+        if not where.is_dir():
+            raise NotADirectoryError(errno.ENOTDIR, "not a directory", str(where))
+        if path.exists() and not os.access(path, os.W_OK):
+            raise PermissionError(errno.EACCES, "file not writable", str(path))
+        name = path.name
+    try:
+        _probe(where, temporary_name(where / name).name)
+    except OSError as exc:
+        raise NotWritableError(exc.errno, exc.strerror or str(exc), str(where)) from None
+    return where
 
 
 def write_text(path: str | os.PathLike, text: str) -> Path:
