@@ -19,8 +19,12 @@ TINY = ["simulate", "--speed-kmh", "100", "--seeds", "2", "--length-m", "50", "-
 ROOT_USER = hasattr(os, "geteuid") and os.geteuid() == 0
 
 
-def refused(capsys, argv) -> str:
-    """Run the CLI in-process; assert one error line, exit 2, no trace; return the line."""
+def refused(capsys, argv, *, eager_ok: bool = False) -> str:
+    """Run the CLI in-process; assert one error line, exit 2, no trace; return the line.
+
+    ``eager_ok``: JAX may have run single operations (the default step of a car is computed
+    eagerly), but no jitted function of the job.
+    """
     t0 = time.perf_counter()
     with traces() as traced:
         try:
@@ -32,6 +36,8 @@ def refused(capsys, argv) -> str:
     assert out == ""
     lines = err.splitlines()
     assert len(lines) == 1 and lines[0].startswith("railjax: error: "), err
+    if eager_ok:
+        traced = [name for name in traced if name.startswith("_") or name == "prepare"]
     assert traced == [], f"JAX traced {traced} before the refusal"
     assert time.perf_counter() - t0 < 10.0
     return lines[0]
@@ -116,3 +122,71 @@ def test_check_writable_leaves_nothing_and_says_why(tmp_path):
     with pytest.raises(OSError) as err:
         check_writable("/proc/railjax-test-out.nc")
     assert err.value.filename == "/proc"
+
+
+# --- an oversized --vary grid is refused from its size, before any set is built ----------------
+
+HUGE_GRID = ["--vary", "c_yc=1e3:1e5:100000", "--vary", "conicity=0.1:0.3:100000"]  # 1e10 sets
+
+
+@pytest.mark.parametrize(
+    "argv, reasons",
+    [
+        ([*TINY, *HUGE_GRID], ["sweep needs about", "parameter sets", "1e+10 parameter sets",
+                               "use fewer --vary values (the grid has 10000000000 sets)"]),
+        (["modes", *HUGE_GRID], ["modal analysis of the parameter sets needs about",
+                                 "1e+10 parameter sets", "use fewer --vary values"]),
+        (["modes", "--vary", "c_yc=1e3:1e5:4", "--vary", "conicity=0.1:0.3:1000",
+          "--max-memory-gb", "0.01"], ["4e+03 parameter sets", "limit of 0.01 GB (set by "
+                                       "--max-memory-gb)"]),
+        ([*TINY, "--vary", "c_yc=1:2:1000000000000"],  # one axis: refused before its values
+         ["parameter grid needs about", "1e+12 parameter sets", "use fewer --vary values"]),
+    ],
+    ids=["simulate", "modes", "modes-limit", "one-axis"],
+)  # fmt: skip
+def test_an_oversized_vary_grid_is_refused_before_it_is_built(capsys, no_work, monkeypatch, argv,
+                                                              reasons):  # fmt: skip
+    import railjax.model.vary
+
+    def boom(*args, **kwargs):
+        raise AssertionError("the sets were built before the guard")
+
+    monkeypatch.setattr(railjax.model.vary, "parameter_sets", boom)
+    monkeypatch.setattr(railjax.model.vary, "stack_sets", boom)
+    line = refused(capsys, argv, eager_ok=True)
+    for reason in reasons:
+        assert reason in line, (reason, line)
+
+
+def test_an_oversized_vary_grid_is_refused_through_the_api(params, no_work):
+    import numpy as np
+
+    import railjax
+    from railjax.analysis.critical_speed import critical_speed_map
+
+    grid = {"c_yc": np.linspace(1e3, 1e5, 100000), "conicity": np.linspace(0.1, 0.3, 100000)}
+    t0 = time.perf_counter()
+    with pytest.raises(railjax.ResourceError, match="parameter grid needs about .* vary fewer"):
+        railjax.sweep(params, speeds_kmh=[100.0], vary=grid, n_seeds=2, length_m=20.0)
+    with pytest.raises(railjax.ResourceError, match="^modal analysis of the parameter sets"):
+        critical_speed_map(params, grid)
+    assert time.perf_counter() - t0 < 5.0
+    # Sets that fit, but whose sweep does not: refused before they are validated and prepared.
+    with railjax.common.resources.limits(max_memory_gb=0.05):
+        with pytest.raises(railjax.ResourceError, match="sweep needs .*, 400 parameter sets"):
+            railjax.sweep(params, speeds_kmh=[100.0], vary={"c_yc": np.linspace(1e3, 1e5, 400)},
+                          n_seeds=1000, length_m=20.0)  # fmt: skip
+
+
+# --- a parameter given twice in --set is refused, naming it ------------------------------------
+
+
+@pytest.mark.parametrize(
+    "command", [TINY, ["modes"], ["track"], ["tune"], ["identify"], ["paper"]], ids=lambda c: c[0]
+)
+def test_a_repeated_set_is_refused(capsys, no_work, command):
+    if command == ["track"]:
+        pytest.skip("railjax track takes no vehicle parameters")
+    line = refused(capsys, [*command, "--set", "c_yc=20e3", "--set", "conicity=0.2",
+                            "--set", "c_yc=30e3"], eager_ok=True)  # fmt: skip
+    assert line.endswith("--set c_yc given twice (20e3 and 30e3): give each parameter once"), line

@@ -27,6 +27,7 @@ from railjax.analysis.modes import (
     spectrum_at,
     spectrum_si,
 )
+from railjax.common import resources
 from railjax.common.errors import ConfigError
 from railjax.common.units import (
     SPEED_MAX_KMH,
@@ -41,6 +42,8 @@ from railjax.model.options import ModelOptions
 from railjax.model.params import UNITS, VehicleParams
 from railjax.model.vary import (
     ParameterDesign,
+    check_grid_size,
+    grid_size,
     nest_by_design,
     parameter_design,
     parameter_sets,
@@ -277,8 +280,21 @@ def _spectra_over_sets_jit(stacked, speeds, options):
     return jax.vmap(lambda m, v: spectrum_si(m, v, options))(models, speeds)
 
 
+def check_modes_grid(vary) -> int:
+    """The number of sets of ``vary`` for a modal analysis, refused from the grid's size.
+
+    Beyond the memory limit (:data:`railjax.common.resources.MODES_SET_BYTES` each) the
+    :class:`railjax.common.errors.ResourceError` comes before any set is built.
+    """
+    n_sets = grid_size(vary)
+    check_grid_size(n_sets, what="modal analysis of the parameter sets",
+                    per_set_bytes=resources.MODES_SET_BYTES)  # fmt: skip
+    return n_sets
+
+
 def _stacked_sets(params: VehicleParams, vary) -> tuple[ParameterDesign, VehicleParams]:
     """The design of ``vary`` and its validated sets as one ``(n_sets,)``-batched pytree."""
+    check_modes_grid(vary)
     design = parameter_design(vary)
     return design, stack_sets(parameter_sets(params, design))
 

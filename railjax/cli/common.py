@@ -73,8 +73,8 @@ def add_vehicle_arguments(
         action="append",
         default=[],
         metavar="NAME=VALUE",
-        help="override a parameter, SI units (repeatable; names and units below), e.g. "
-        "--set c_yc=20e3 (default: the preset's values)",
+        help="override a parameter, SI units (repeatable, each name once; names and units "
+        "below), e.g. --set c_yc=20e3 (default: the preset's values)",
     )
     parser.epilog = parameter_epilog()
 

@@ -21,6 +21,7 @@ from pathlib import Path
 
 from railjax.cli.common import (
     CliError,
+    add_memory_argument,
     add_vary_argument,
     add_vehicle_arguments,
     check_output_file,
@@ -57,6 +58,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="write a Campbell diagram (.png); with --vary, the critical speed against one "
         "parameter or its map over two (default: none)",
     )  # fmt: skip
+    add_memory_argument(p)
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.set_defaults(run=run)
     return p
@@ -166,7 +168,9 @@ def _run_vary(args, params, speeds_kmh) -> int:
 
     grid = vary_grid(args)
     try:
-        # Bad values are reported before any log line (the error is the only output).
+        # Too many sets, from the grid's size, and bad values are reported before any log line
+        # (the error is the only output).
+        critical_speed.check_modes_grid(grid)
         n_sets = len(parameter_sets(params, parameter_design(grid)))
         log(f"critical speed of {n_sets} parameter set(s)")
         cmap = critical_speed.critical_speed_map(params, grid)

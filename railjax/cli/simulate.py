@@ -203,7 +203,7 @@ def _check_args(args) -> None:
             check_output_dir("--checkpoint", checkpoint_dir(args.out))
 
 
-def _check_resources(plan, n_members: int, chunk_size: int | None) -> None:
+def _check_resources(plan, n_members: int, chunk_size: int | None, n_sets: int = 1) -> None:
     """The guard of :func:`~railjax.solve.sweep.sweep` with its defaults, before any log line."""
     import jax
 
@@ -216,7 +216,12 @@ def _check_resources(plan, n_members: int, chunk_size: int | None) -> None:
         chunk_size = default_chunk_size(plan, n_members, dx_m)
     n_dev = jax.local_device_count()
     chunk = -(-min(chunk_size, n_members) // n_dev) * n_dev
-    check_run(plan, what="sweep", n_members=n_members, chunk=chunk, dx_m=dx_m)
+    hint = None
+    if n_sets > 1:
+        hint = (f"use fewer --vary values (the grid has {n_sets} sets) or fewer --seeds, or keep "
+                "fewer samples (a lower --save-rate-hz, or --no-series)")  # fmt: skip
+    check_run(plan, what="sweep", n_members=n_members, chunk=chunk, dx_m=dx_m, n_sets=n_sets,
+              hint=hint)  # fmt: skip
 
 
 def _processes() -> str:
@@ -303,16 +308,23 @@ def run(args) -> int:
         )
         vary = vary_grid(args)
         sets, cars = "", [params]
+        plan = make_plan(config, params, args.speed_kmh)
         if vary is not None:
-            from railjax.model.vary import parameter_design, parameter_sets
+            from railjax.model.vary import grid_size, parameter_design, parameter_sets
 
+            # From the grid's size, before any set is built (validating one takes ~1 ms).
+            n_sets = grid_size(vary)
+            n_members = n_sets * n_levels * len(args.speed_kmh) * args.seeds
+            _check_resources(plan, n_members, args.chunk_size, n_sets)
             cars = parameter_sets(params, parameter_design(vary))
             sets = f"{len(cars)} parameter sets x "
-        # The sweep's plan (the finest step of the sets), checked before the log line.
-        plan = min((make_plan(config, p, args.speed_kmh) for p in cars), key=lambda p: p.step_m)
+            # The sweep's plan: the finest step of the sets.
+            plan = min((make_plan(config, p, args.speed_kmh) for p in cars),
+                       key=lambda p: p.step_m)  # fmt: skip
+        # Checked before the log line.
         check_spectrum_length(plan, args.speed_kmh, name="--length-m")
         n_members = len(cars) * n_levels * len(args.speed_kmh) * args.seeds
-        _check_resources(plan, n_members, args.chunk_size)
+        _check_resources(plan, n_members, args.chunk_size, len(cars))
         if is_main():
             log(
                 f"simulate: {sets}{n_levels} track level(s) x {len(args.speed_kmh)} speed x "

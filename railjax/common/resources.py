@@ -37,7 +37,11 @@ the power of two >= ``2 n``; ``S`` saved samples per member):
   100 m instability ring); forward-mode tangents multiply it by ``1 + n_params``, reverse mode
   adds :data:`REVERSE_BYTES_PER_STEP` per step of one checkpointed segment;
 * kept per member: metrics 200 B (+ 256 B with the assessment), three copies (chunks, joined,
-  results file), plus 96 B of member bookkeeping.
+  results file), plus 96 B of member bookkeeping;
+* parameter sets of a design (``vary=``), per set: :data:`SET_BYTES` for the validated set on
+  the host, plus :data:`PREPARED_SET_BYTES` for a sweep's prepared models or
+  :data:`MODES_SET_BYTES` for a modal analysis. Estimated from the grid's size
+  (:func:`design_estimate`), before any set is built: validating one takes about 1.3 ms.
 
 Measured against XLA's own figures (``compiled.memory_analysis()`` of a sweep chunk), the track
 term is within 1.6x above and the series term within 10 %.
@@ -88,6 +92,15 @@ TRACK_NODE_FLOATS = 6
 """Floats per node of a synthesis: values, slopes, positions, taper, the scaling band-pass."""
 RESAMPLE_NODE_FLOATS = 14
 """Floats per node of a resampled measurement: spline values and slopes, taper, the track."""
+
+SET_BYTES = 8e3
+"""One validated parameter set on the host [B]: its values and :class:`VehicleParams` (3-8 kB
+measured)."""
+PREPARED_SET_BYTES = 24e3
+"""A sweep's prepared model of one parameter set [B]: 11 kB, on the device and on the host."""
+MODES_SET_BYTES = 250e3
+"""The modal analysis of one parameter set [B]: Jacobians, spectra with eigenvectors and the
+per-set mode records (100-250 kB measured on a critical-speed map and a modes map)."""
 
 _F64 = 8
 _GB = 1e9
@@ -292,6 +305,17 @@ def track_estimate(
     return Estimate(what, parts, f"{n:.3g} nodes, FFTs of 2^{fft_size(n).bit_length() - 1}")
 
 
+def design_estimate(
+    n_sets: int, *, what: str = "parameter grid", per_set_bytes: float = SET_BYTES
+) -> Estimate:
+    """Memory of building ``n_sets`` parameter sets of a design, ``per_set_bytes`` [B] each.
+
+    ``n_sets`` is the grid's size (the product of its axes' lengths), known before any set is.
+    """
+    n = int(n_sets)
+    return Estimate(what, {"parameter sets": n * float(per_set_bytes)}, f"{n:.3g} parameter sets")
+
+
 def resample_estimate(span_m: float, dx_m: float, *, analysis: bool = False) -> Estimate:
     """Memory of resampling a measured alignment spanning ``span_m`` [m] onto ``dx_m`` [m]."""
     n = _count(span_m / dx_m) + 1
@@ -311,6 +335,7 @@ def run_estimate(
     tangents: int = 0,
     reverse: bool = False,
     extra_steps: int = 0,
+    n_sets: int = 1,
 ) -> Estimate:
     """Memory and work of ``n_members`` runs of ``plan``, ``chunk`` at a time.
 
@@ -325,6 +350,8 @@ def run_estimate(
         tangents: forward-mode tangents carried with the state (``n_params`` of a gradient).
         reverse: reverse-mode gradient (one checkpointed segment recomputed per member).
         extra_steps: trajectory-steps of further runs of the job (work only).
+        n_sets: parameter sets of a ``vary=`` design (above 1: their validated sets and
+            prepared models, :data:`SET_BYTES` + :data:`PREPARED_SET_BYTES` each).
     """
     n_members, chunk = int(n_members), int(chunk)
     parts = {}
@@ -347,10 +374,14 @@ def run_estimate(
         if keep_series:
             parts["kept series"] = n_members * SERIES_KEPT_COPIES * series_bytes(plan)
     parts["kept metrics"] = n_members * kept_bytes(plan)
+    sets = ""
+    if n_sets > 1:
+        parts["parameter sets"] = int(n_sets) * (SET_BYTES + PREPARED_SET_BYTES)
+        sets = f", {int(n_sets):.3g} parameter sets"
     return Estimate(
         what,
         parts,
-        f"{chunk} of {n_members} members at a time{fft}",
+        f"{chunk} of {n_members} members at a time{sets}{fft}",
         steps_per_member=plan.n_steps,
         total_steps=n_members * plan.n_steps + int(extra_steps),
         length_m=plan.distance_m,
@@ -378,6 +409,7 @@ _PART_NAMES = {
     "track copy": "track copy",
     "file": "the file's rows",
     "resampled": "the resampled track",
+    "parameter sets": "parameter sets",
 }
 
 
@@ -399,6 +431,8 @@ def default_hint(est: Estimate) -> str:
         )
     if part == "file":
         return "use a smaller file"
+    if part == "parameter sets":
+        return spell("vary fewer values", "use fewer --vary values")
     if part == "resampled":
         return spell(
             "use a coarser grid (dx_m) or a shorter stretch of the measurement",

@@ -384,8 +384,12 @@ def with_values(params: VehicleParams, **values: Any) -> VehicleParams:
 
 
 def parse_assignments(items: list[str] | None) -> dict[str, float]:
-    """Parse CLI ``NAME=VALUE`` strings; raise :class:`ParameterError` with a one-line reason."""
+    """Parse CLI ``NAME=VALUE`` strings; raise :class:`ParameterError` with a one-line reason.
+
+    A name given twice is refused (naming it), not settled by the last value.
+    """
     out: dict[str, float] = {}
+    given: dict[str, str] = {}
     names = parameter_names()
     for item in items or []:
         if "=" not in item:
@@ -394,6 +398,11 @@ def parse_assignments(items: list[str] | None) -> dict[str, float]:
         n = n.strip()
         if n not in names:
             raise ParameterError(unknown_parameters_message([n], " in --set"))
+        if n in out:
+            raise ParameterError(
+                f"--set {n} given twice ({given[n]} and {v.strip()}): give each parameter once"
+            )
+        given[n] = v.strip()
         try:
             out[n] = float(v)
         except ValueError:

@@ -26,6 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from railjax.common import resources
 from railjax.common.errors import ConfigError
 from railjax.model.params import (
     UNITS,
@@ -104,12 +105,49 @@ def _check_values(name: str, values) -> np.ndarray:
     return v
 
 
+_GRID_HINT = ("vary fewer values", "use fewer --vary values")
+
+
+def grid_size(vary) -> int:
+    """The number of parameter sets of a ``vary=`` argument, without building them.
+
+    A grid's product of axis lengths, a list's length (bad input: as :func:`parameter_design`).
+
+    Example:
+        >>> grid_size({"c_yc": [1e3, 2e3, 3e3], "conicity": [0.1, 0.2]})
+        6
+    """
+    if isinstance(vary, Mapping):
+        if not vary:
+            raise ConfigError("vary needs at least one parameter")
+        return math.prod(_check_values(_check_name(n), vary[n]).size for n in vary)
+    if isinstance(vary, Sequence) and not isinstance(vary, str):
+        return len(vary)
+    return 1  # parameter_design says what is wrong
+
+
+def check_grid_size(n_sets: int, *, what: str = "parameter grid", per_set_bytes=None) -> None:
+    """Refuse ``n_sets`` parameter sets beyond the memory limit, before any of them is built.
+
+    At ``per_set_bytes`` [B] each (default :data:`railjax.common.resources.SET_BYTES`); raises
+    :class:`railjax.common.errors.ResourceError`.
+    """
+    est = resources.design_estimate(
+        n_sets, what=what, per_set_bytes=per_set_bytes or resources.SET_BYTES
+    )
+    resources.check(est, resources.spell(*_GRID_HINT))
+
+
 def parameter_design(vary) -> ParameterDesign:
     """The :class:`ParameterDesign` of a ``vary=`` argument (a grid mapping or a list of sets).
 
+    A grid whose sets would not fit in the memory limit is refused from its size, before its
+    combinations are listed (:func:`check_grid_size`).
+
     Raises:
         ConfigError: unknown names, empty or non-finite values, list sets naming different
-            parameters.
+            parameters; :class:`railjax.common.errors.ResourceError` (a ConfigError): too many
+            sets.
 
     Example:
         >>> d = parameter_design({"c_yc": [10e3, 20e3], "conicity": [0.1, 0.2, 0.3]})
@@ -123,6 +161,7 @@ def parameter_design(vary) -> ParameterDesign:
             raise ConfigError("vary needs at least one parameter")
         names = tuple(_check_name(n) for n in vary)
         axes = {n: _check_values(n, vary[n]) for n in names}
+        check_grid_size(math.prod(a.size for a in axes.values()))
         values = np.array(list(itertools.product(*(axes[n] for n in names))), dtype=float)
         shape = tuple(axes[n].size for n in names)
         return ParameterDesign(names, values, shape, names, axes)
@@ -183,13 +222,16 @@ def parse_vary(text: str) -> tuple[str, np.ndarray]:
             lo, hi, n = float(parts[0]), float(parts[1]), int(parts[2])
             if n < 1 or not (math.isfinite(lo) and math.isfinite(hi)):
                 raise ValueError
-            values = np.linspace(lo, hi, n)
+            values = None
         else:
             values = np.array([float(v) for v in spec.split(",")])
     except ValueError:
         raise ConfigError(
             f"--vary {name}: {spec!r} is not LO:HI:N (N >= 1) or V1,V2,... [{UNITS[name]}]"
         ) from None
+    if values is None:
+        check_grid_size(n)  # one axis is as many sets: refused before its values exist
+        values = np.linspace(lo, hi, n)
     return name, _check_values(name, values)
 
 

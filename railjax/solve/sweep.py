@@ -270,17 +270,18 @@ def sweep(
     if distribute and checkpoint is not None:  # every process would write the same directory
         raise ConfigError("a checkpoint does not combine with a sweep split over processes yet")
     design = None if vary is None else parameter_design(vary)
+    n_sets = design.n_sets if design else 1
+    n_all = n_sets * len(sig) * len(speeds) * n_seeds
+    if design is not None:  # before the sets are validated and prepared: the base car's plan
+        _check_sweep(make_plan(config, params, speeds), n_all, chunk_size, track, n_sets)
     model, plan = _models_and_plan(params, design, config, speeds)
     track.validate(plan.track_length_m, config.lead_in_m)
     # Before any member array: one chunk plus what is kept of every member must fit.
-    n_all = (design.n_sets if design else 1) * len(sig) * len(speeds) * n_seeds
-    chunk_all = _chunk(chunk_size, plan, n_all, track.dx_m)
-    resources.check_run(plan, what="sweep", n_members=n_all, chunk=chunk_all, dx_m=track.dx_m)
+    _check_sweep(plan, n_all, chunk_size, track, n_sets)
     warn_single_device()
 
     seeds = np.arange(int(seed0), int(seed0) + n_seeds)
     lead = (design.shape if design else ()) + (len(sig), len(speeds), len(seeds))
-    n_sets = design.n_sets if design else 1
     g_set, g_sig, g_speed, g_seed = np.meshgrid(
         np.arange(n_sets), sig, speeds, seeds, indexing="ij"
     )
@@ -354,6 +355,13 @@ def sweep(
         design=design,
         plans=tuple(plans),
     )
+
+
+def _check_sweep(plan: RunPlan, n_members: int, chunk_size, track: TrackSpec, n_sets: int):
+    """The resource guard of a sweep of ``n_members`` (:mod:`railjax.common.resources`)."""
+    chunk = _chunk(chunk_size, plan, n_members, track.dx_m)
+    resources.check_run(plan, what="sweep", n_members=n_members, chunk=chunk, dx_m=track.dx_m,
+                        n_sets=n_sets)  # fmt: skip
 
 
 def _chunk(chunk_size: int | None, plan: RunPlan, n_members: int, dx_m) -> int:
