@@ -182,11 +182,9 @@ def test_an_oversized_vary_grid_is_refused_through_the_api(params, no_work):
 
 
 @pytest.mark.parametrize(
-    "command", [TINY, ["modes"], ["track"], ["tune"], ["identify"], ["paper"]], ids=lambda c: c[0]
-)
+    "command", [TINY, ["modes"], ["tune"], ["identify"], ["paper"]], ids=lambda c: c[0]
+)  # railjax track takes no vehicle parameters
 def test_a_repeated_set_is_refused(capsys, no_work, command):
-    if command == ["track"]:
-        pytest.skip("railjax track takes no vehicle parameters")
     line = refused(capsys, [*command, "--set", "c_yc=20e3", "--set", "conicity=0.2",
                             "--set", "c_yc=30e3"], eager_ok=True)  # fmt: skip
     assert line.endswith("--set c_yc given twice (20e3 and 30e3): give each parameter once"), line
