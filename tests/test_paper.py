@@ -258,7 +258,7 @@ def test_study_config_chooses_the_second_preset(tmp_path):
     # A car given by the caller is studied alone unless a second preset is named.
     assert paper.StudyConfig.make(small=True, params=load_preset()).identified is None
     assert paper.StudyConfig.make(small=True, identified=False).identified is None
-    doc = json.loads((Path(paper.__file__).parents[1] / "presets" / "dumitriu2016.json")
+    doc = json.loads((Path(paper.__file__).parents[2] / "presets" / "dumitriu2016.json")
                      .read_text())  # fmt: skip
     doc["scenario"] = {"alignment_scale": {"value": 0.5, "unit": "1"}}
     path = tmp_path / "half.json"
@@ -348,7 +348,7 @@ def test_cli_preset_with_a_scenario(tmp_path, capsys):
     assert "is not applied" in notice and "alignment_scale" in notice
     assert _scenario_notice(paper.PRESET) is None
     # A bad scenario is a bad preset: one line, nothing run or written.
-    doc = json.loads((Path(paper.__file__).parents[1] / "presets" / "dumitriu2016.json")
+    doc = json.loads((Path(paper.__file__).parents[2] / "presets" / "dumitriu2016.json")
                      .read_text())  # fmt: skip
     doc["scenario"] = {"lambda_min_m": {"value": 5.0, "unit": "m"}}
     path = tmp_path / "car.json"
