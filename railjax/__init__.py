@@ -34,6 +34,7 @@ _LAZY = {
     "save_preset": "railjax.model.presets",
     "preset_names": "railjax.model.presets",
     "preset_scenario": "railjax.model.presets",
+    "track_scenario": "railjax.model.scenario",
     "ModelOptions": "railjax.model.options",
     # track
     "sample_alignment": "railjax.model.track",

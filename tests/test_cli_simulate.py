@@ -18,7 +18,8 @@ SAFETY_LIMITS = ("prudhomme_limit_kn", "y_over_q_limit", "instability_limit_kn")
 
 
 def _check_summary(obj, n_runs=1):
-    assert set(obj) == {"runs", "assessment_notes"}
+    assert set(obj) == {"runs", "assessment_notes", "scenario"}
+    assert obj["scenario"]["preset"] == "dumitriu2016" and obj["scenario"]["applied"] is False
     assert len(obj["runs"]) == n_runs
     r = obj["runs"][0]
     for key in (

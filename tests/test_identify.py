@@ -119,6 +119,8 @@ def test_cli_identifies_writes_a_loadable_preset_and_reports_bounds(tmp_path, ca
     assert rc == 0
     report = json.loads(capsys.readouterr().out)
     assert report["unknowns"] == list(UNKNOWNS) and report["loss"] <= report["loss_start"]
+    assert report["scenario"]["preset"] == "dumitriu2016" and not report["scenario"]["applied"]
+    assert report["alignment_scale_fixed"] == 1.0
     assert set(report["information"]) >= {"correlation", "log_sd", "eigenvalues", "fisher"}
     assert plot.stat().st_size > 0
     car = railjax.load_preset(out)

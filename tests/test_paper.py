@@ -173,7 +173,9 @@ def test_validation_section_runs_both_presets_side_by_side(study):
     assert a["changed_from_reference"] == {}
     # The identified run applies the preset's scenario: sigma x alignment_scale, its band.
     sc = preset_scenario(paper.IDENTIFIED_PRESET)
-    assert b["scenario"] == sc
+    assert b["scenario"] == sc and b["track_scenario"]["applied"] is True
+    assert report["scenario"] == report["settings"]["scenario"]  # the as-read car: none
+    assert report["scenario"]["preset"] == paper.PRESET and not report["scenario"]["applied"]
     for q in QUALITIES:
         want = quality_sigma(q, paper.VMAX_KMH) * sc["alignment_scale"]
         assert b["sigmas_mm"][q] == pytest.approx(want * 1e3, rel=1e-12)
@@ -182,6 +184,7 @@ def test_validation_section_runs_both_presets_side_by_side(study):
     assert list(ds.quality.values) == list(QUALITIES) and ds.sizes["seed"] == val["n_seeds"]
     assert [s * 1e3 for s in ds.sigma_m.values] == [b["sigmas_mm"][q] for q in QUALITIES]
     assert [ds.attrs["settings"][k] for k in ("lambda_min_m", "lambda_max_m")] == b["lambda_band_m"]
+    assert ds.attrs["settings"]["scenario"] == b["track_scenario"]
     # Its vehicle values: the preset's (not the reference's), so other numbers.
     ident = load_preset(paper.IDENTIFIED_PRESET)
     assert set(b["changed_from_reference"]) >= {"conicity", "h_floor"}
@@ -341,12 +344,7 @@ def test_cli_bad_arguments(tmp_path, capsys, argv):
 
 
 def test_cli_preset_with_a_scenario(tmp_path, capsys):
-    from railjax.cli.paper import _scenario_notice
-
-    # Studied alone, a preset's scenario is not applied, and the log says so.
-    notice = _scenario_notice(paper.IDENTIFIED_PRESET)
-    assert "is not applied" in notice and "alignment_scale" in notice
-    assert _scenario_notice(paper.PRESET) is None
+    # Studied alone, a preset runs on its scenario (tests/test_scenario.py: test_paper_rule).
     # A bad scenario is a bad preset: one line, nothing run or written.
     doc = json.loads((Path(paper.__file__).parents[2] / "presets" / "dumitriu2016.json")
                      .read_text())  # fmt: skip

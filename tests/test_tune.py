@@ -166,6 +166,19 @@ def test_tuning_descends_records_both_objectives_and_never_retraces(problem, tmp
     assert meta["c_yc"]["source"].startswith("tuned by railjax tune from 15205 N s/m")
     assert "2 training seeds" in meta["c_xc"]["source"]
     assert meta["m_c"]["source"] == railjax.model.presets.preset_metadata()["m_c"]["source"]
+    assert railjax.preset_scenario(path) == {}  # tuned on the standard track: no scenario
+    # Tuned on a preset's track scenario: the preset carries what of it applied.
+    from railjax.model.scenario import track_scenario
+
+    sc = track_scenario("dumitriu2016-identified", overridden={"band_m": "--band-m"})
+    path = r2.save_preset(tmp_path / "tuned-on-scenario.json", scenario=sc)
+    assert (
+        railjax.preset_scenario(path)
+        == sc.applied_values()
+        == {
+            "alignment_scale": railjax.preset_scenario("dumitriu2016-identified")["alignment_scale"]
+        }
+    )
 
 
 def test_minimise_lbfgs_and_early_stopping_on_a_quadratic():
@@ -230,6 +243,8 @@ def test_cli_tune_json_preset_and_plot(problem, tmp_path, capsys):
     assert [set(h) >= {"step", "objective", "validation_objective", "params"}
             for h in doc["history"]] == [True, True]  # fmt: skip
     assert doc["settings"]["options"]["creep_law"] == "kalker"
+    assert doc["scenario"]["preset"] == "dumitriu2016" and doc["scenario"]["applied"] is False
+    assert "scenario" not in json.loads(out.read_text())
     assert png.stat().st_size > 10_000
     # Every command reads the written preset.
     assert main(["modes", "--preset", str(out), "--speed-kmh", "100", "--json"]) == 0

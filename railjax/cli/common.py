@@ -91,6 +91,109 @@ def vehicle_params(args: argparse.Namespace):
         raise CliError(str(exc)) from None
 
 
+def _band(text: str) -> tuple[float, float]:
+    lo, sep, hi = text.partition(":")
+    try:
+        if not sep:
+            raise ValueError
+        band = (float(lo), float(hi))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected LMIN:LMAX in m, got {text!r}") from None
+    if not (all(math.isfinite(x) for x in band) and 0 < band[0] < band[1]):
+        raise argparse.ArgumentTypeError(f"needs 0 < LMIN < LMAX [m], got {text!r}")
+    return band
+
+
+def add_scenario_arguments(
+    parser: argparse.ArgumentParser, *, band: bool = True, also: str = ""
+) -> None:
+    """``--no-scenario`` and (``band``) ``--band-m LMIN:LMAX``: the track a preset comes with.
+
+    A preset's ``"scenario"`` (:mod:`railjax.model.scenario`) is applied by default; an explicit
+    band (or, where a command has it, ``--sigma-mm``) replaces that part of it. ``also``: what
+    else ``--no-scenario`` switches off, for its help.
+    """
+    parser.add_argument(
+        "--no-scenario", action="store_true",
+        help="run the preset's vehicle alone on the standard track, without the preset's track "
+        f"scenario (its alignment_scale on each quality level's D1 sigma, its synthesised band)"
+        f"{also} (default: a preset's scenario is applied)",
+    )  # fmt: skip
+    if band:
+        parser.add_argument(
+            "--band-m", type=_band, default=None, metavar="LMIN:LMAX",
+            help="synthesised wavelength band [m], overlapping D1 (3-25 m), e.g. 3:120; "
+            "replaces a preset scenario's band (default: the preset scenario's, else 1:120)",
+        )  # fmt: skip
+
+
+def track_scenario(args: argparse.Namespace, *, sigma_option: str | None = None):
+    """The track scenario of ``--preset`` as this run applies it (bad scenario: CliError).
+
+    ``sigma_option``: the explicit sigma option given (``"--sigma-mm"``), which replaces the
+    scenario's ``alignment_scale``; ``--band-m`` replaces its band. See
+    :func:`railjax.model.scenario.track_scenario`.
+    """
+    from railjax.common.errors import ParameterError
+    from railjax.model.scenario import track_scenario as scenario_of
+
+    band = "--band-m" if getattr(args, "band_m", None) is not None else None
+    try:
+        return scenario_of(
+            args.preset,
+            apply=not getattr(args, "no_scenario", False),
+            overridden={"alignment_scale": sigma_option, "band_m": band},
+        )
+    except ParameterError as exc:
+        raise CliError(str(exc)) from None
+
+
+def scenario_track(args: argparse.Namespace, scenario, base=None):
+    """The run's :class:`~railjax.model.trackspec.TrackSpec`: ``--band-m``, else the scenario's.
+
+    Its band is checked now (CliError naming where it came from: ``--band-m`` or the preset's
+    scenario).
+    """
+    from railjax.model.spectrum import TrackError
+    from railjax.model.trackspec import TrackSpec
+
+    band = getattr(args, "band_m", None)
+    spec = scenario.track(TrackSpec() if base is None else base, band_m=band)
+    try:
+        spec.validate_band()
+    except TrackError as exc:
+        if band is not None:
+            raise CliError(f"--band-m {band[0]:g}:{band[1]:g}: {exc}") from None
+        if scenario.band_m is not None:
+            raise CliError(f"preset {scenario.preset}: scenario: {exc}") from None
+        raise CliError(str(exc)) from None
+    return spec
+
+
+def scenario_note(scenario, prefix: str = "") -> str | None:
+    """The line saying what of a preset's track scenario applies (``None``: the preset has none).
+
+    ``scenario``: a :class:`railjax.model.scenario.TrackScenario` or its ``to_dict()``.
+    """
+    d = scenario if isinstance(scenario, dict) else scenario.to_dict()
+    if d["alignment_scale"] is None and d["band_m"] is None:
+        return None
+    parts = []
+    if d["alignment_scale"] is not None:
+        parts.append(f"alignment_scale {d['alignment_scale']:.4g}")
+    if d["band_m"] is not None:
+        parts.append(f"band {d['band_m'][0]:g}-{d['band_m'][1]:g} m")
+    head = f"{prefix}track scenario of preset {d['preset']} ({', '.join(parts)})"
+    if d["disabled"]:
+        return f"{head} not applied (--no-scenario): the vehicle alone on the standard track"
+    over = d["overridden"]
+    if not d["applied"]:
+        return f"{head} replaced by {' and '.join(over.values())}"
+    if over:
+        return f"{head} applied, {', '.join(f'{k} replaced by {o}' for k, o in over.items())}"
+    return f"{head} applied"
+
+
 def save_figure(fig, path) -> None:
     """Write a matplotlib figure (bad location: CliError) and close it; log the path."""
     import matplotlib.pyplot as plt

@@ -9,7 +9,12 @@ car as a preset file (the ``dumitriu2016-identified`` preset is one), ``--plot``
 observable before and after. ``--json`` prints
 :meth:`railjax.studies.identify.IdentifyResult.to_dict`: values, ranges and whether a bound was hit,
 residuals, the Table 2 medians, the Fisher information (standard errors, correlations,
-eigen-directions) and the iteration history.
+eigen-directions) and the iteration history, and ``"scenario"``.
+
+A preset's track scenario (:mod:`railjax.model.scenario`) is the starting track: its
+``alignment_scale`` starts the fitted unknown of that name (or is held fixed when it is not
+fitted), its band is the starting band that the ``--band-grid`` is scored around (``--band-m``
+replaces it, ``--no-scenario`` the whole scenario); ``"scenario"`` says what applied.
 """
 
 from __future__ import annotations
@@ -22,11 +27,15 @@ from pathlib import Path
 from railjax.cli.common import (
     CliError,
     add_memory_argument,
+    add_scenario_arguments,
     add_vehicle_arguments,
     check_output_file,
     log,
     print_json,
     save_figure,
+    scenario_note,
+    scenario_track,
+    track_scenario,
     vehicle_params,
 )
 from railjax.cli.tune import parse_bounds
@@ -73,13 +82,15 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument(
         "--band-grid", default="1,2,3:25,60,120", metavar="LMIN,...:LMAX,...",
         help="synthesised wavelength bands [m] scored after the fit, the best refitted; "
-        "'none' for the 1-120 m band only (default: %(default)s)",
+        "'none' for the starting band only (--band-m, else the preset scenario's, else "
+        "1-120 m) (default: %(default)s)",
     )  # fmt: skip
     p.add_argument(
         "--creep-law", choices=("polach", "kalker"), default="polach",
         help="creep law of the runs and of the linearisation (default: polach)",
     )  # fmt: skip
     add_vehicle_arguments(p)
+    add_scenario_arguments(p)
     p.add_argument(
         "--out", type=Path, default=None, metavar="FILE.json",
         help="write the identified car as a preset file for --preset (default: not written)",
@@ -138,16 +149,18 @@ def run(args) -> int:
     _check_args(args)
     grid = _band_grid(args.band_grid)
     options = ModelOptions(creep_law=args.creep_law)
+    params = vehicle_params(args)
+    scenario = track_scenario(args)
+    track = scenario_track(args, scenario)
     try:
-        params = vehicle_params(args)
         names, box = check_unknowns(args.params, parse_bounds(args.bounds))  # before the log line
         if args.seeds >= 1:
             check_seeds(args.seed0, args.seeds, seed_name="--seed0", count_name="--seeds")
             config = RunConfig(length_m=args.length_m, lead_in_m=args.lead_in_m, options=options)
-            check_identification(params, names, box, config, TrackSpec(), args.seeds)
+            check_identification(params, names, box, config, track, args.seeds)
         settings = dict(bounds=parse_bounds(args.bounds), n_seeds=args.seeds, seed0=args.seed0,
-                        length_m=args.length_m, lead_in_m=args.lead_in_m,
-                        options=options)  # fmt: skip
+                        length_m=args.length_m, lead_in_m=args.lead_in_m, options=options,
+                        track=track, alignment_scale=scenario.alignment_scale)  # fmt: skip
         if grid is not None:  # every band of the grid must be a valid synthesis before any run
             for lmin in grid[0]:
                 for lmax in grid[1]:
@@ -158,6 +171,9 @@ def run(args) -> int:
             f"identify: {', '.join(args.params or ['(default unknowns)'])} on {args.seeds} QN2 "
             f"seeds x 100/200 km/h x {args.length_m:g} m, {args.creep_law} creep"
         )
+        note = scenario_note(scenario, "identify: ")
+        if note:
+            log(note)
         result = identify(params, args.params, band_grid=grid, iterations=args.iterations,
                           progress=not args.no_progress and sys.stderr.isatty(), log=log,
                           **settings)  # fmt: skip
@@ -165,7 +181,7 @@ def run(args) -> int:
         raise CliError(str(exc)) from None
     except FloatingPointError as exc:
         raise CliError(f"identification stopped: {exc}") from None
-    report = result.to_dict()
+    report = {**result.to_dict(), "scenario": scenario.to_dict()}
     if args.plot is not None:  # the figure first: one that fails leaves no preset behind
         from railjax.io.study_plots import plot_identification
 
@@ -179,6 +195,9 @@ def run(args) -> int:
     if args.json:
         print_json(report)
     else:
+        note = scenario_note(scenario)
+        if note:
+            print(note[0].upper() + note[1:])
         _print_report(report)
     return 0
 

@@ -8,10 +8,13 @@ runs two presets: ``dumitriu2016`` as read (the reference of the whole report) a
 ``dumitriu2016-identified`` with its track scenario (same seeds, qualities and speeds, no
 sensitivity runs) for the section "Identified preset (validation)" and
 ``results-identified.nc``; naming ``--preset`` or any ``--set`` runs that one car alone, as
-does ``--no-identified``. ``--json`` prints the report dict with the file paths as one JSON
-object. With ``RAILJAX_SMALL=1`` in the
-environment the default size is the test size (2 seeds x 60 m); ``--seeds`` and ``--length-m``
-override either default.
+does ``--no-identified``. A car studied alone runs on its preset's track scenario
+(:mod:`railjax.model.scenario`: each quality's sigma times its ``alignment_scale``, its band, in
+the reference and sensitivity runs); ``--no-scenario`` runs every car of the study on the
+standard track (the validation run too). ``--json`` prints the report dict with the file paths
+as one JSON object; its ``"scenario"`` (and ``settings.scenario``) says what applied. With
+``RAILJAX_SMALL=1`` in the environment the default size is the test size (2 seeds x 60 m);
+``--seeds`` and ``--length-m`` override either default.
 """
 
 from __future__ import annotations
@@ -25,10 +28,13 @@ from pathlib import Path
 from railjax.cli.common import (
     CliError,
     add_memory_argument,
+    add_scenario_arguments,
     add_vehicle_arguments,
     check_output_dir,
     log,
     print_json,
+    scenario_note,
+    track_scenario,
     vehicle_params,
 )
 
@@ -63,11 +69,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     add_vehicle_arguments(
         p, preset_default=None,
         preset_help="parameter preset: a shipped name or a JSON file written by --out of "
-        "railjax tune or railjax.save_preset; naming one runs that car alone, its vehicle values "
-        "on the standard track (default: "
+        "railjax tune or railjax.save_preset; naming one runs that car alone, on its track "
+        "scenario if it has one (default: "
         "dumitriu2016 as read, the report's reference, and dumitriu2016-identified beside it "
         "with its track scenario in the section 'Identified preset (validation)')",
     )  # fmt: skip
+    add_scenario_arguments(p, band=False, also="; the validation run's too")
     p.add_argument(
         "--no-identified", action="store_true",
         help="run the reference preset alone, without dumitriu2016-identified beside it "
@@ -130,7 +137,7 @@ def run(args) -> int:
     if args.preset is None:
         args.preset = PRESET
     params = vehicle_params(args)  # before the log line: a bad preset is the only output
-    notice = None if both else _scenario_notice(args.preset)
+    scenario = track_scenario(args)
     try:
         cfg = StudyConfig.make(
             args.seeds,
@@ -143,6 +150,8 @@ def run(args) -> int:
             figures=not args.no_figures,
             checkpoint=checkpoint_dir(args.out) if args.checkpoint or args.resume else None,
             identified=IDENTIFIED_PRESET if both else None,
+            scenario=scenario,
+            identified_with_scenario=not args.no_scenario,
         )
         check_study(cfg)  # too short or too large: the error is the only output
     except (ConfigError, ParameterError) as exc:
@@ -153,8 +162,11 @@ def run(args) -> int:
         f"QN1/QN2 x 100/200 km/h x {cfg.n_seeds} seeds x {cfg.length_m:g} m"
         f"{'' if args.no_sensitivity else ', with sensitivity runs'} -> {args.out}"
     )
-    if notice:
-        log(notice)
+    notes = [scenario_note(scenario, "paper: ")]
+    if cfg.identified is not None:
+        notes.append(scenario_note(cfg.identified_track_scenario, "paper: validation run: "))
+    for note in filter(None, notes):
+        log(note)
     if args.resume and checkpoint_dir(args.out).is_dir():
         log(f"paper: resuming from {checkpoint_dir(args.out)}")
     try:
@@ -169,25 +181,3 @@ def run(args) -> int:
     else:
         print(Path(report["files"]["report_md"]).read_text(), end="")
     return 0
-
-
-def _scenario_notice(preset: str) -> str | None:
-    """A preset studied alone keeps the standard track: the line saying so, if it has a scenario.
-
-    Raises:
-        CliError: the preset's scenario is unusable (:func:`railjax.model.presets.preset_scenario`).
-    """
-    from railjax.common.errors import ParameterError
-    from railjax.model.presets import preset_scenario
-
-    try:
-        scenario = preset_scenario(preset)  # the preset loaded already: only its scenario fails
-    except ParameterError as exc:
-        raise CliError(str(exc)) from None
-    if not scenario:
-        return None
-    return (
-        f"paper: the scenario of preset {preset} ({', '.join(scenario)}) is not applied: a "
-        "preset studied alone runs on the standard track; the default run applies it in the "
-        "validation section"
-    )

@@ -25,6 +25,13 @@ run. SIGINT/SIGTERM end the command with status 130/143 and no half-written file
 ``--sigma-mm S ...`` runs explicit D1-band standard deviations [mm] instead of the
 ``--quality`` levels; the runs are labelled ``sigma=Smm`` (never a level's name).
 
+A preset's track scenario (:mod:`railjax.model.scenario`: ``--preset dumitriu2016-identified``)
+is applied: each level's D1 sigma times its ``alignment_scale`` (the runs keep the level's
+name), its synthesised band. An explicit ``--sigma-mm`` or ``--band-m`` replaces that part of
+it; ``--no-scenario`` runs the vehicle alone on the standard track. ``--json`` says what was
+applied in ``"scenario"`` (``{"preset", "alignment_scale", "band_m", "applied", "overridden",
+"disabled"}``), and so do the settings of ``--out`` (``settings["scenario"]``).
+
 ``--vary NAME=LO:HI:N`` or ``--vary NAME=V1,V2,...`` (repeatable, SI) runs the full grid of the
 varied parameters in the same compiled sweep; ``--json`` then gains ``"vary"`` (the design) and
 ``"grid"``, one nesting level per varied parameter keyed by name and value (shortest decimal)
@@ -47,12 +54,16 @@ from railjax.cli.common import (
     CliError,
     add_distributed_arguments,
     add_memory_argument,
+    add_scenario_arguments,
     add_vary_argument,
     add_vehicle_arguments,
     check_output_dir,
     check_output_file,
     log,
     print_json,
+    scenario_note,
+    scenario_track,
+    track_scenario,
     vary_grid,
     vehicle_params,
 )
@@ -106,6 +117,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="evaluated length [m] (default: %(default)g)",
     )  # fmt: skip
     add_vehicle_arguments(p)
+    add_scenario_arguments(p)
     add_vary_argument(p)
     p.add_argument(
         "--save-rate-hz", type=float, default=100.0,
@@ -238,6 +250,9 @@ def _fmt(band: dict, scale: float = 1.0) -> str:
 
 
 def _print_table(summary: dict) -> None:
+    note = scenario_note(summary["scenario"])
+    if note:
+        print(note[0].upper() + note[1:])
     for r in summary["runs"]:
         if "parameters" in r:
             print(", ".join(f"{k} = {v:g}" for k, v in r["parameters"].items()) + ":")
@@ -294,8 +309,10 @@ def run(args) -> int:
     qualities = tuple(args.quality or ("QN2",))
     n_levels = len(sigmas_m) if sigmas_m is not None else len(qualities)
     ckpt = checkpoint_dir(args.out) if args.checkpoint or args.resume else None
+    params = vehicle_params(args)
+    scenario = track_scenario(args, sigma_option=None if sigmas_m is None else "--sigma-mm")
+    track = scenario_track(args, scenario)
     try:
-        params = vehicle_params(args)
         # Validate everything cheap before saying anything, so bad input gives one line only.
         if sigmas_m is None:
             for q in qualities:
@@ -330,6 +347,9 @@ def run(args) -> int:
                 f"simulate: {sets}{n_levels} track level(s) x {len(args.speed_kmh)} speed x "
                 f"{args.seeds} seeds, {args.length_m:g} m each{_processes()}"
             )
+            note = scenario_note(scenario, "simulate: ")
+            if note:
+                log(note)
         if ckpt is not None:
             if ckpt.is_dir():
                 done = len(list(ckpt.glob("chunk-*.npz")))
@@ -342,6 +362,8 @@ def run(args) -> int:
             qualities=qualities,
             vmax_kmh=args.vmax_kmh,
             sigmas_m=sigmas_m,
+            alignment_scale=scenario.alignment_scale,
+            track=track,
             n_seeds=args.seeds,
             seed0=args.seed0,
             vary=vary,
@@ -360,11 +382,16 @@ def run(args) -> int:
     if not is_main():  # process 0 of a distributed run reports and writes, once
         return 0
 
+    import dataclasses
+
     from railjax.solve.checkpoint import remove_checkpoint
     from railjax.studies.sweep_assessment import assess_sweep
 
+    # What was applied of the preset's track scenario, in the results file and the JSON.
+    result = dataclasses.replace(result, settings={**result.settings,
+                                                   "scenario": scenario.to_dict()})  # fmt: skip
     assessment = assess_sweep(result, params)
-    summary = summarise(result, assessment=assessment)
+    summary = {**summarise(result, assessment=assessment), "scenario": scenario.to_dict()}
     # Figures first: a figure that fails leaves no results file behind.
     if args.plot is not None:
         from railjax.io.plotting import plot_sweep

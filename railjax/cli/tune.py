@@ -5,7 +5,12 @@ separate held-out seeds for early stopping and for the reported improvement, the
 speed kept above ``--min-critical-kmh`` by a smooth penalty. ``--out`` writes the tuned car as a
 preset file that ``--preset`` of every command reads; ``--plot`` the objectives and the parameters
 against the step. ``--json`` prints ``{"initial", "final", "history", "gradient_check_rel_err",
-"settings", ...}`` (:meth:`railjax.studies.tune.TuneResult.to_dict`).
+"settings", ...}`` (:meth:`railjax.studies.tune.TuneResult.to_dict`) and ``"scenario"``.
+
+A preset's track scenario (:mod:`railjax.model.scenario`) is applied to the runs: the quality's
+D1 sigma times its ``alignment_scale``, its synthesised band (``--band-m`` replaces the band,
+``--no-scenario`` the whole of it); ``"scenario"`` says what applied, and the ``--out`` preset
+carries what applied in its own ``"scenario"``, so that the tuned car runs on the same track.
 """
 
 from __future__ import annotations
@@ -18,11 +23,15 @@ from pathlib import Path
 from railjax.cli.common import (
     CliError,
     add_memory_argument,
+    add_scenario_arguments,
     add_vehicle_arguments,
     check_output_file,
     log,
     print_json,
     save_figure,
+    scenario_note,
+    scenario_track,
+    track_scenario,
     vehicle_params,
 )
 from railjax.common.units import SPEED_MAX_KMH, SPEED_MIN_KMH
@@ -125,6 +134,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="flange model: exact dead-band spring (default) or smooth softplus hinge",
     )  # fmt: skip
     add_vehicle_arguments(p)
+    add_scenario_arguments(p)
     p.add_argument(
         "--out", type=Path, default=None, metavar="FILE.json",
         help="write the tuned car as a preset file for --preset (default: not written)",
@@ -209,6 +219,8 @@ def run(args) -> int:
                 count_name="--seeds + --validation-seeds",
             )
         params = vehicle_params(args)
+        scenario = track_scenario(args)
+        track = scenario_track(args, scenario)
         make_optimizer(args.optimizer, args.lr)
         problem = tuning_problem(
             params,
@@ -226,6 +238,8 @@ def run(args) -> int:
             length_m=args.length_m,
             lead_in_m=args.lead_in_m,
             options=ModelOptions(creep_law=args.creep_law, flange=args.flange),
+            alignment_scale=scenario.alignment_scale,
+            track=track,
         )
         check_tune(problem, steps=args.steps, gradient_mode=args.gradient_mode)
         log(
@@ -234,6 +248,9 @@ def run(args) -> int:
             f"{'/'.join(f'{v:g}' for v in problem.speeds_kmh)} km/h, {args.length_m:g} m, "
             f"{args.steps} steps of {args.optimizer}"
         )
+        note = scenario_note(scenario, "tune: ")
+        if note:
+            log(note)
         result = tune(
             problem,
             steps=args.steps,
@@ -257,13 +274,16 @@ def run(args) -> int:
         save_figure(plot_tuning(result.to_dict()), args.plot)
     if args.out is not None:
         try:
-            result.save_preset(args.out)
+            result.save_preset(args.out, scenario=scenario)
         except OSError as exc:
             raise CliError(f"cannot write {args.out}: {exc.strerror or exc}") from None
         log(f"wrote {args.out}")
     if args.json:
-        print_json(result.to_dict())
+        print_json({**result.to_dict(), "scenario": scenario.to_dict()})
     else:
+        note = scenario_note(scenario)
+        if note:
+            print(note[0].upper() + note[1:])
         _print_report(result)
     return 0
 

@@ -195,8 +195,10 @@ def preset_scenario(name_or_path: str | Path = "dumitriu2016") -> dict[str, floa
       lambda_max_m``; whether the band suits a track grid is checked where the tracks are
       synthesised.
 
-    Only ``railjax paper`` (:func:`railjax.studies.paper.study.run_paper_study`) applies the
-    scenario; every other command reads a preset's vehicle values alone (:func:`load_preset`).
+    Every command that synthesises track applies it (``railjax simulate``, ``tune``,
+    ``identify``, ``paper``; ``--no-scenario`` does not) through
+    :func:`railjax.model.scenario.track_scenario`; :func:`load_preset` reads the vehicle values
+    alone.
 
     Args:
         name_or_path: a shipped preset name or a preset file, as for :func:`load_preset`.
@@ -306,6 +308,7 @@ def save_preset(
     name: str = "custom",
     description: str = "Saved by railjax.",
     sources: Mapping[str, str] | None = None,
+    scenario: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> Path:
     """Write a parameter set as a preset JSON file (value, unit, source per parameter).
 
@@ -317,6 +320,9 @@ def save_preset(
         sources: ``{name: source}`` for values with their own provenance (e.g. tuned); any
             other value keeps the reference preset's source if it equals the reference value,
             and reads "set by the user" if not.
+        scenario: the preset's ``"scenario"`` object (``{key: {"value", "unit", "source"}}``,
+            :func:`preset_scenario`; e.g. :meth:`railjax.model.scenario.TrackScenario.
+            preset_block`); ``None`` or empty: none.
     """
     meta = preset_metadata("dumitriu2016")
     ref = to_dict(load_preset("dumitriu2016"))
@@ -335,4 +341,6 @@ def save_preset(
             "unit": UNITS[n],
             "source": src,
         }
+    if scenario:
+        doc["scenario"] = {k: dict(v) for k, v in scenario.items()}
     return write_text(Path(path), json.dumps(doc, indent=2) + "\n")

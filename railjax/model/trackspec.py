@@ -44,6 +44,23 @@ class TrackSpec:
             lambda_max_m=self.lambda_max_m,
         )
 
+    def validate_band(self) -> None:
+        """Check the band and the grid alone, for any run length (:class:`TrackError`).
+
+        The band must overlap D1 (3-25 m) and hold four grid steps in its shortest wavelength
+        (:func:`railjax.model.track.validate_track_config`); :meth:`validate` checks the rest
+        once the run's length is known.
+        """
+        from railjax.model.track import validate_track_config
+
+        validate_track_config(
+            length_m=self.taper_m + 1e3,  # long enough that only the band and grid can fail
+            dx_m=self.dx_m,
+            taper_m=self.taper_m,
+            lambda_min_m=self.lambda_min_m,
+            lambda_max_m=self.lambda_max_m,
+        )
+
     def sample(self, key, sigma_m, length_m: float):
         """One realisation ``length_m`` [m] long (static), D1-band sigma ``sigma_m`` [m]."""
         from railjax.model.track import sample_alignment

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 import os
 from collections.abc import Sequence
 
@@ -93,9 +94,16 @@ class SweepResult:
         return np.sum(self.metrics.diverged, axis=-1)
 
 
-def _levels(qualities, vmax_kmh, sigmas_m) -> tuple[np.ndarray, tuple[str, ...]]:
-    """D1-band sigmas [m] and their labels, from quality names or explicit sigmas."""
+def _levels(qualities, vmax_kmh, sigmas_m, scale=1.0) -> tuple[np.ndarray, tuple[str, ...]]:
+    """D1-band sigmas [m] and labels: quality names' (times ``scale``) or explicit sigmas'."""
+    if isinstance(scale, bool) or not (isinstance(scale, numbers.Real) and 0 < scale < math.inf):
+        raise ConfigError(f"alignment_scale must be a positive number, got {scale!r}")
     if sigmas_m is not None:
+        if scale != 1.0:
+            raise ConfigError(
+                "alignment_scale scales the quality levels' sigmas: with explicit sigmas_m, "
+                "give them as they are to run"
+            )
         sig = np.atleast_1d(np.asarray(sigmas_m, dtype=float))
         if sig.ndim != 1 or sig.size == 0 or np.any(~np.isfinite(sig)) or np.any(sig <= 0):
             raise ConfigError("sigmas_m must be a non-empty sequence of positive numbers [m]")
@@ -104,7 +112,7 @@ def _levels(qualities, vmax_kmh, sigmas_m) -> tuple[np.ndarray, tuple[str, ...]]
         qualities = (qualities,)
     if not qualities:
         raise ConfigError("at least one quality level is needed")
-    sig = np.array([quality_sigma(q, vmax_kmh) for q in qualities])
+    sig = np.array([quality_sigma(q, vmax_kmh) for q in qualities]) * float(scale)
     return sig, tuple(qualities)
 
 
@@ -185,6 +193,7 @@ def sweep(
     qualities: Sequence[str] = ("QN2",),
     vmax_kmh: float = 200.0,
     sigmas_m: Sequence[float] | None = None,
+    alignment_scale: float = 1.0,
     n_seeds: int = 16,
     seed0: int = 0,
     vary=None,
@@ -206,6 +215,9 @@ def sweep(
         qualities: UIC 518 levels (``"QN1"``, ``"QN2"``) for the speed class ``vmax_kmh``.
         vmax_kmh: the vehicle's maximum speed [km/h], which selects the level's sigma.
         sigmas_m: explicit D1-band standard deviations [m] instead of ``qualities``.
+        alignment_scale: factor on every quality level's D1-band sigma, keeping the levels'
+            names (a preset's scenario: :class:`railjax.model.scenario.TrackScenario`); not
+            with ``sigmas_m``. Recorded in the settings when not 1.
         n_seeds: number of track realisations.
         seed0: first seed; seeds are ``seed0 .. seed0 + n_seeds - 1``.
         vary: parameter sets replacing values of ``params`` (:mod:`railjax.model.vary`): a grid
@@ -256,7 +268,7 @@ def sweep(
     config = config_with(config, settings, RunConfig())
     if not isinstance(track, TrackSpec):
         raise ConfigError(f"track must be a TrackSpec, got {type(track).__name__}")
-    sig, labels = _levels(qualities, vmax_kmh, sigmas_m)
+    sig, labels = _levels(qualities, vmax_kmh, sigmas_m, alignment_scale)
     n_seeds = _count("n_seeds", n_seeds)
     if chunk_size is not None:
         chunk_size = _count("chunk_size", chunk_size)
@@ -307,6 +319,8 @@ def sweep(
         "qualities": list(labels),
         "vmax_kmh": float(vmax_kmh),
         "sigmas_m": sig.tolist(),
+        # Named only when not 1, so that the results files of plain levels read as before.
+        **({"alignment_scale": float(alignment_scale)} if alignment_scale != 1.0 else {}),
         "speeds_kmh": speeds.tolist(),
         "n_seeds": n_seeds,
         "seed0": int(seed0),

@@ -40,6 +40,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import numbers
 from collections.abc import Mapping, Sequence
 
 import jax
@@ -188,7 +189,8 @@ class IdentifyProblem:
         plans: one static run layout per speed (100, 200 km/h).
         track: track synthesis settings (the band of the current grid point).
         config: the run asked for (length, lead-in, creep law).
-        sigma_m: QN2 D1 sigma before ``alignment_scale`` [m].
+        sigma_m: QN2 D1 sigma before a fitted ``alignment_scale`` [m] (with a fixed
+            ``alignment_scale``, times it).
         log_sd: (12,) spread over the seeds of log of each Table 2 cell (the weights).
         modes_options: model options of the linearisation (hunting line).
         table2_target: (12,) the Table 2 values fitted [m/s^2], :data:`OBSERVABLES` order
@@ -207,6 +209,8 @@ class IdentifyProblem:
     modes_options: ModelOptions = ModelOptions()
     table2_target: tuple[float, ...] = ()
     hunting_target_hz: float = PAPER_HUNTING_HZ
+    alignment_scale: float = 1.0
+    """The fixed factor ``sigma_m`` includes when ``alignment_scale`` is not an unknown."""
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -425,6 +429,7 @@ def identification_problem(
     options: ModelOptions = ModelOptions(),
     modes_options: ModelOptions | None = None,
     track: TrackSpec = TrackSpec(),
+    alignment_scale: float = 1.0,
 ) -> IdentifyProblem:
     """Validate an identification and weigh its Table 2 residuals (one forward run).
 
@@ -441,6 +446,10 @@ def identification_problem(
         options: model options (the paper's scenario: Polach creep, exact flange).
         modes_options: options of the linearisation for the hunting line (default ``options``).
         track: synthesis settings (the band: ``lambda_min_m``, ``lambda_max_m``).
+        alignment_scale: the track's factor on the QN2 sigma (a preset's scenario,
+            :class:`railjax.model.scenario.TrackScenario`): the starting value of the unknown
+            ``alignment_scale`` when it is fitted (unless ``start`` names it), a fixed factor
+            otherwise.
     """
     require_float64()
     from railjax.studies.optimize import check_count
@@ -450,6 +459,13 @@ def identification_problem(
         raise ConfigError(f"n_seeds must be at least 3 (a median and its spread), got {n_seeds}")
     seed0, _ = check_seeds(seed0, n_seeds)
     names, box = check_unknowns(unknowns, bounds)
+    scale = alignment_scale
+    if isinstance(scale, bool) or not (isinstance(scale, numbers.Real) and 0 < scale < math.inf):
+        raise ConfigError(f"alignment_scale must be a positive number, got {scale!r}")
+    fitted = "alignment_scale" in names
+    if fitted:
+        start = {"alignment_scale": float(scale), **(start or {})}
+    fixed = 1.0 if fitted else float(scale)
     config = RunConfig(length_m=length_m, lead_in_m=lead_in_m, options=options)
     plans = check_identification(params, names, box, config, track, n_seeds)
     tunable = Tunable(names, tuple(_start(params, names, box, start)),
@@ -457,7 +473,8 @@ def identification_problem(
     seeds = tuple(range(seed0, seed0 + n_seeds))
     lin = options if modes_options is None else modes_options
     problem = IdentifyProblem(params, tunable, seeds, plans, track, config,
-                              quality_sigma("QN2", VMAX_KMH), modes_options=lin)  # fmt: skip
+                              quality_sigma("QN2", VMAX_KMH) * fixed, modes_options=lin,
+                              alignment_scale=fixed)  # fmt: skip
     return _weighed(problem)
 
 

@@ -153,6 +153,8 @@ class IdentifyResult:
             "ranges_why": {n: UNKNOWNS[n].why for n in names if n in UNKNOWNS},
             "at_bound": self.at_bound(),
             "band_m": list(self.band),
+            # A fixed factor on the QN2 sigma (a preset's scenario) when it was not fitted.
+            "alignment_scale_fixed": self.problem.alignment_scale,
             "band_scores": self.band_scores,
             "loss_start": self.loss_start,
             "loss": self.loss,
@@ -296,6 +298,7 @@ def identify(
     options: ModelOptions = ModelOptions(),
     modes_options: ModelOptions | None = None,
     track: TrackSpec = TrackSpec(),
+    alignment_scale: float = 1.0,
     band_grid: tuple[Sequence[float], Sequence[float]] | None = None,
     iterations: int = 15,
     progress: bool = False,
@@ -315,6 +318,9 @@ def identify(
         options: model options of the runs.
         modes_options: options of the linearisation for the hunting line (default ``options``).
         track: synthesis settings (the starting band).
+        alignment_scale: the track's factor on the QN2 sigma: the start of the unknown
+            ``alignment_scale``, or a fixed factor when it is not fitted
+            (:func:`railjax.studies.identification.identification_problem`).
         band_grid: ``(lambda_min values, lambda_max values)`` [m] scored with the fitted
             unknowns after the first fit; the best point is refitted. ``None``: the band of
             ``track`` only (no grid).
@@ -332,7 +338,8 @@ def identify(
     problem = identification_problem(params, unknowns, bounds=bounds, start=start,
                                      n_seeds=n_seeds, seed0=seed0, length_m=length_m,
                                      lead_in_m=lead_in_m, options=options,
-                                     modes_options=modes_options, track=track)  # fmt: skip
+                                     modes_options=modes_options, track=track,
+                                     alignment_scale=alignment_scale)  # fmt: skip
     z0 = problem.tunable.z0()
     r0, aux0 = problem.evaluate(z0)
     say(f"identify: start loss {float(r0 @ r0):.4g} with {', '.join(problem.names)}")
@@ -436,6 +443,12 @@ def write_identified_preset(result: IdentifyResult, path, *, name: str):
             "value": result.values["alignment_scale"],
             "unit": "1",
             "source": identified_source(result, "alignment_scale"),
+        }
+    elif result.problem.alignment_scale != 1.0:  # fixed, not fitted: the track it was fitted on
+        scenario["alignment_scale"] = {
+            "value": result.problem.alignment_scale,
+            "unit": "1",
+            "source": "the starting preset's scenario, held fixed by railjax identify",
         }
     doc["scenario"] = scenario
     return write_text(path, json.dumps(doc, indent=2) + "\n")

@@ -136,8 +136,13 @@ class TuneResult:
             "wall_s": self.wall_s,
         }
 
-    def save_preset(self, path, *, name: str = "tuned"):
-        """Write the tuned car as a preset file (:func:`railjax.model.presets.save_preset`)."""
+    def save_preset(self, path, *, name: str = "tuned", scenario=None):
+        """Write the tuned car as a preset file (:func:`railjax.model.presets.save_preset`).
+
+        ``scenario``: the :class:`railjax.model.scenario.TrackScenario` the car was tuned on;
+        what of it applied goes into the preset's ``"scenario"``, so that the preset runs on
+        the same track.
+        """
         from railjax.model.presets import save_preset
 
         p = self.problem
@@ -156,7 +161,11 @@ class TuneResult:
             name=name,
             sources=sources,
             description=f"Tuned by railjax tune: {', '.join(p.tunable.names)} on {on}.",
-        )
+            scenario=None if scenario is None else scenario.preset_block(
+                f"the track scenario of preset {scenario.preset}, on which railjax tune tuned "
+                "the car"
+            ),
+        )  # fmt: skip
 
 
 def _critical_speed_kmh(params: VehicleParams) -> float:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import numbers
 from collections.abc import Callable, Mapping, Sequence
 from typing import NamedTuple
 
@@ -65,6 +66,7 @@ class TuningProblem:
         plan: static run layout of every member.
         track: track synthesis settings.
         config: the run asked for.
+        alignment_scale: the factor ``sigma_m`` includes on the quality's sigma (1: none).
     """
 
     params: VehicleParams
@@ -78,6 +80,7 @@ class TuningProblem:
     plan: RunPlan
     track: TrackSpec
     config: RunConfig
+    alignment_scale: float = 1.0
 
     def settings(self) -> dict:
         """The problem as plain values (for reports and ``--json``)."""
@@ -88,6 +91,7 @@ class TuningProblem:
             "speeds_kmh": list(self.speeds_kmh),
             "quality": self.quality,
             "sigma_m": self.sigma_m,
+            **({"alignment_scale": self.alignment_scale} if self.alignment_scale != 1.0 else {}),
             "seeds": list(self.seeds),
             "validation_seeds": list(self.validation_seeds),
             "length_m": float(self.config.length_m),
@@ -335,6 +339,7 @@ def tuning_problem(
     quality: str = "QN2",
     vmax_kmh: float = 200.0,
     sigma_m: float | None = None,
+    alignment_scale: float = 1.0,
     n_seeds: int = 16,
     n_validation_seeds: int = 16,
     seed0: int = 0,
@@ -356,6 +361,8 @@ def tuning_problem(
         quality: UIC 518 level (``"QN1"``/``"QN2"``) for the speed class ``vmax_kmh``.
         vmax_kmh: the vehicle's maximum speed [km/h].
         sigma_m: explicit D1-band sigma [m] instead of ``quality``.
+        alignment_scale: factor on ``quality``'s D1-band sigma, keeping its name (a preset's
+            scenario: :class:`railjax.model.scenario.TrackScenario`); not with ``sigma_m``.
         n_seeds: training realisations, seeds ``seed0 ..``.
         n_validation_seeds: held-out realisations, the seeds after the training ones.
         seed0: first training seed.
@@ -385,14 +392,19 @@ def tuning_problem(
         )
     speeds = check_speeds_kmh(speeds_kmh)
     config = _series_for(objective, config)
+    scale = alignment_scale
+    if isinstance(scale, bool) or not (isinstance(scale, numbers.Real) and 0 < scale < math.inf):
+        raise ConfigError(f"alignment_scale must be a positive number, got {scale!r}")
     if sigma_m is not None:
         if not (math.isfinite(sigma_m) and sigma_m > 0):
             raise ConfigError(f"sigma_m must be a positive number [m], got {sigma_m!r}")
+        if scale != 1.0:
+            raise ConfigError("alignment_scale scales the quality's sigma, not an explicit sigma_m")
         label, sigma = f"sigma={sigma_m * 1e3:g}mm", float(sigma_m)
     else:
         if not isinstance(quality, str):
             raise ConfigError(f"quality must be a name such as 'QN2', got {quality!r}")
-        label, sigma = quality, float(quality_sigma(quality, vmax_kmh))
+        label, sigma = quality, float(quality_sigma(quality, vmax_kmh)) * float(scale)
     n_seeds = check_count("n_seeds", n_seeds)
     n_validation_seeds = check_count("n_validation_seeds", n_validation_seeds)
     # Training and held-out seeds are one consecutive range.
@@ -423,6 +435,7 @@ def tuning_problem(
         plan=plan,
         track=track,
         config=config,
+        alignment_scale=float(scale),
     )
 
 

@@ -48,7 +48,9 @@ paper's Figs 4-7 plus the Monte Carlo distributions of the Table-2 cells.
 "u_p95_below_limit", "leading_above_trailing": [bogie 1, bogie 2], "hunting_200":
 {"frequency_hz", "damping_ratio", "mode"}, "body_modes_200": {"lower_sway", "upper_sway",
 "yaw"} [Hz], "critical_points": {speed: {stat: point}} (QN2 medians), "critical_speed_kmh",
-"n_failed", "n_flange_contact"}`` (the identified block adds ``"step_m"``).
+"n_failed", "n_flange_contact"}`` (the identified block adds ``"step_m"`` and ``"track_scenario"``,
+:meth:`railjax.model.scenario.TrackScenario.to_dict`; its ``"scenario"`` holds the values applied).
+``report["scenario"]`` is the study car's track scenario, in the same form.
 
 Sizes: the default (24 seeds x 1000 m for each preset, 8 seeds per sensitivity variant) takes a
 few minutes on two CPU cores; ``small=True`` or the environment variable ``RAILJAX_SMALL=1``

@@ -16,7 +16,8 @@ from railjax.common import resources
 from railjax.common.errors import ConfigError, PresetError
 from railjax.model import trackspec
 from railjax.model.params import VehicleParams
-from railjax.model.presets import load_preset, preset_scenario
+from railjax.model.presets import load_preset
+from railjax.model.scenario import TrackScenario, track_scenario
 from railjax.model.spectrum import D1_BAND_M, TrackError, quality_sigma
 from railjax.solve import chunking
 from railjax.solve.checkpoint import remove_checkpoint
@@ -69,9 +70,12 @@ class StudyConfig:
         identified: name or file of a second preset run beside the reference for the
             validation section (its vehicle values and its ``"scenario"``); ``None``: none.
         identified_params: that preset's vehicle parameters.
-        identified_scenario: that preset's scenario (:func:`railjax.model.presets.preset_scenario`:
-            ``alignment_scale`` [1], ``lambda_min_m``, ``lambda_max_m`` [m]; absent keys keep
-            the reference sweep's settings).
+        identified_track_scenario: that preset's track scenario as its run applies it
+            (:class:`railjax.model.scenario.TrackScenario`; absent keys keep the reference
+            sweep's settings).
+        scenario: the track scenario of the study's own car (``preset``'s, when applied): each
+            quality's sigma times its ``alignment_scale`` and its band in the reference and
+            sensitivity runs; by default none (the standard track).
     """
 
     n_seeds: int
@@ -87,7 +91,10 @@ class StudyConfig:
     identified_params: VehicleParams | None = dataclasses.field(
         default=None, repr=False, compare=False
     )
-    identified_scenario: dict[str, float] = dataclasses.field(default_factory=dict, compare=False)
+    identified_track_scenario: TrackScenario = dataclasses.field(
+        default_factory=TrackScenario, compare=False
+    )
+    scenario: TrackScenario = dataclasses.field(default_factory=TrackScenario, compare=False)
 
     @classmethod
     def make(
@@ -103,12 +110,18 @@ class StudyConfig:
         figures: bool = True,
         checkpoint: str | os.PathLike | None = None,
         identified: str | os.PathLike | bool | None = True,
+        scenario: TrackScenario | bool = False,
+        identified_with_scenario: bool = True,
     ) -> StudyConfig:
         """The configuration with the default or small size (see :func:`run_paper_study`).
 
         ``identified=True`` runs :data:`~railjax.studies.paper.scenario.IDENTIFIED_PRESET` beside
         the reference when the study's car is the as-read preset (``params`` not given), nothing
-        otherwise; a name or file runs that preset; ``False`` or ``None``: none.
+        otherwise; a name or file runs that preset; ``False`` or ``None``: none; its track
+        scenario is applied unless ``identified_with_scenario=False``. ``scenario``: the study
+        car's track scenario: ``True`` reads ``preset``'s
+        (:func:`railjax.model.scenario.track_scenario`), a :class:`TrackScenario` is taken as it
+        is, ``False``: none.
 
         Raises:
             railjax.common.errors.ConfigError: ``n_seeds < 1`` or ``length_m <= 0``.
@@ -133,16 +146,40 @@ class StudyConfig:
             identified = None
         params = load_preset(PRESET) if params is None else params
         ckpt = None if checkpoint is None else Path(checkpoint)
-        id_params, scenario = None, {}
+        id_params, id_scenario = None, TrackScenario()
         if identified is not None:
             # Loaded as given (a Path stays a file even if it reads like a shipped name), kept as
             # text for the report.
-            id_params, scenario = load_preset(identified), preset_scenario(identified)
+            id_params = load_preset(identified)
+            id_scenario = track_scenario(identified, apply=bool(identified_with_scenario))
             identified = os.fspath(identified)
+        if scenario is True:
+            scenario = track_scenario(preset)
+        elif not isinstance(scenario, TrackScenario):
+            scenario = TrackScenario(str(preset))  # not read: none applied
         return cls(
             n_seeds, length_m, params, str(preset), sensitivity, progress, small, figures, ckpt,
-            identified, id_params, scenario,
+            identified, id_params, id_scenario, scenario,
         )  # fmt: skip
+
+    @property
+    def identified_scenario(self) -> dict[str, float]:
+        """The identified preset's scenario values, applied or not.
+
+        As :func:`railjax.model.presets.preset_scenario` reads them: ``alignment_scale`` [1],
+        ``lambda_min_m``, ``lambda_max_m`` [m].
+        """
+        return dict(self.identified_track_scenario.values)
+
+    @property
+    def sigmas_m(self) -> tuple[float, ...]:
+        """D1-band sigma of each quality of the study's car [m] (its scenario's factor)."""
+        return tuple(self.scenario.sigma_m(quality_sigma(q, VMAX_KMH)) for q in QUALITIES)
+
+    @property
+    def track(self) -> trackspec.TrackSpec:
+        """Track synthesis of the study's car: the grid, with its scenario's band if any."""
+        return self.scenario.track(trackspec.TrackSpec(dx_m=DX_M))
 
     @property
     def identified_sigmas_m(self) -> tuple[float, ...]:
@@ -151,18 +188,13 @@ class StudyConfig:
         The level's sigma times ``alignment_scale``: the factor was fitted on QN2 and stands for
         how the paper imposed a quality level (spec `reference-results.md`), so QN1 gets it too.
         """
-        scale = self.identified_scenario.get("alignment_scale", 1.0)
-        return tuple(quality_sigma(q, VMAX_KMH) * scale for q in QUALITIES)
+        sc = self.identified_track_scenario
+        return tuple(sc.sigma_m(quality_sigma(q, VMAX_KMH)) for q in QUALITIES)
 
     @property
     def identified_track(self) -> trackspec.TrackSpec:
         """Track synthesis of the identified run: the reference's, with the scenario's band."""
-        sc = self.identified_scenario
-        return trackspec.TrackSpec(
-            dx_m=DX_M,
-            lambda_min_m=sc.get("lambda_min_m", SYNTHESIS_BAND_M[0]),
-            lambda_max_m=sc.get("lambda_max_m", SYNTHESIS_BAND_M[1]),
-        )
+        return self.identified_track_scenario.track(trackspec.TrackSpec(dx_m=DX_M))
 
     @property
     def sensitivity_seeds(self) -> int:
@@ -334,8 +366,12 @@ def check_study(cfg: StudyConfig) -> None:
             "use fewer n_seeds or a shorter length_m", "use fewer --seeds or a shorter --length-m"
         ),
     )
-    if cfg.identified is not None:  # its band against the track grid and length
+    # A scenario's band against the track grid and length: the preset's scenario is at fault.
+    runs = [(cfg.preset, cfg.track)] if cfg.scenario.band_m is not None else []
+    if cfg.identified is not None:
+        runs.append((cfg.identified, cfg.identified_track))
+    for preset, track in runs:
         try:
-            cfg.identified_track.validate(plan.track_length_m, config.lead_in_m)
-        except TrackError as exc:  # the preset's scenario is at fault: say which preset
-            raise PresetError(cfg.identified, f"scenario: {exc}") from None
+            track.validate(plan.track_length_m, config.lead_in_m)
+        except TrackError as exc:
+            raise PresetError(preset, f"scenario: {exc}") from None

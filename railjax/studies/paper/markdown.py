@@ -58,7 +58,7 @@ def _md_intro(report: dict) -> list[str]:
     return [
         "# The published study (Dumitriu 2016, Part II) as a Monte Carlo\n",
         f"Car ({car}), tangent track with the ORE B176 "
-        f"alignment scaled to UIC 518 levels for the {st['vmax_kmh']:g} km/h class "
+        f"alignment scaled to UIC 518 levels for the {st['vmax_kmh']:g} km/h class{_scenario(st)} "
         f"(QN1 sigma = {st['sigmas_mm']['QN1']:.2f} mm, QN2 sigma = {st['sigmas_mm']['QN2']:.2f} "
         f"mm in the D1 band 3-25 m; synthesised wavelengths {st['lambda_band_m'][0]:g}-"
         f"{st['lambda_band_m'][1]:g} m), {st['n_seeds']} track realisations x "
@@ -81,6 +81,20 @@ def _md_intro(report: dict) -> list[str]:
         )
         + "\n",
     ]
+
+
+def _scenario(settings: dict) -> str:
+    """`` (the track scenario of preset P: ...)`` where the study car's scenario applies."""
+    sc = settings.get("scenario") or {}
+    if not sc.get("applied"):
+        return ""
+    over = sc.get("overridden") or {}
+    parts = []
+    if sc.get("alignment_scale") is not None and "alignment_scale" not in over:
+        parts.append(f"each level's sigma x alignment_scale = {sc['alignment_scale']:.4g}")
+    if sc.get("band_m") is not None and "band_m" not in over:
+        parts.append("its synthesised band")
+    return f" with the track scenario of preset `{sc['preset']}` ({' and '.join(parts)})"
 
 
 def _md_table2(report: dict) -> list[str]:
@@ -374,11 +388,15 @@ def _md_validation_head(val: dict) -> list[str]:
         if scale is not None
         else "the quality levels' sigmas unscaled"
     )
+    off = (b.get("track_scenario") or {}).get("disabled")
+    with_ = "with its scenario" if b["scenario"] else (
+        "without its track scenario (switched off)" if off else "(no track scenario)"
+    )  # fmt: skip
     changed = ", ".join(b["changed_from_reference"]) or "no value"
     head, _, body = val["note"].partition(": ")
     return [
         "## Identified preset (validation)\n",
-        f"Preset `{b['preset']}` ({changed} changed from `{a['preset']}`) with its scenario: "
+        f"Preset `{b['preset']}` ({changed} changed from `{a['preset']}`) {with_}: "
         f"{scen}, synthesised band {b['lambda_band_m'][0]:g}-{b['lambda_band_m'][1]:g} m, over "
         f"the same {val['n_seeds']} seeds x {val['length_m']:g} m, qualities and speeds as the "
         f"reference (no sensitivity runs). The reference (as-read preset `{a['preset']}`) is "

@@ -16,7 +16,7 @@ from railjax.solve import integrate
 from railjax.solve import sweep as sweep_mod
 from railjax.solve.integrate import POINTS
 from railjax.solve.plan import RunConfig
-from railjax.studies.paper.config import SYNTHESIS_BAND_M, VARIANTS, StudyConfig, Variant
+from railjax.studies.paper.config import VARIANTS, StudyConfig, Variant
 from railjax.studies.paper.scenario import (
     DX_M,
     QUALITIES,
@@ -31,18 +31,24 @@ __all__ = [
 
 
 def _run_variant(
-    var: Variant, params, seeds, length_m, short_m, progress, checkpoint=None
+    var: Variant, cfg: StudyConfig, seeds, short_m, checkpoint=None
 ) -> integrate.Metrics:
-    """Metrics shaped (n_speed, n_seed, ...) for QN2 at both speeds."""
+    """Metrics shaped (n_speed, n_seed, ...) for QN2 at both speeds, on the study's track.
+
+    The study car's scenario (``cfg.scenario``: sigma factor, band) holds for every variant; the
+    D1-band variant replaces the band.
+    """
+    params, length_m, progress = cfg.params, cfg.length_m, cfg.progress
     p = with_values(params, **dict(var.values)) if var.values else params
     options = ModelOptions(creep_law=var.creep_law)
     length = short_m if var.short_record else length_m
-    band = D1_BAND_M if var.d1_band_only else SYNTHESIS_BAND_M
+    band = D1_BAND_M if var.d1_band_only else (cfg.track.lambda_min_m, cfg.track.lambda_max_m)
     res = sweep_mod.sweep(
         p,
         speeds_kmh=SPEEDS_KMH,
         qualities=("QN2",),
         vmax_kmh=VMAX_KMH,
+        alignment_scale=cfg.scenario.alignment_scale,
         n_seeds=len(seeds),
         seed0=int(seeds[0]),
         config=RunConfig(length_m=length, options=options, include_gravity=var.include_gravity),
@@ -108,7 +114,7 @@ def sensitivity_study(cfg: StudyConfig, ref_metrics) -> dict:
         t0 = time.perf_counter()
         cfg.log(f"paper: sensitivity {var.label}")
         ckpt = cfg.sweep_checkpoint(f"sensitivity-{var.name}")
-        m = _run_variant(var, cfg.params, seeds, cfg.length_m, short_m, cfg.progress, ckpt)
+        m = _run_variant(var, cfg, seeds, short_m, ckpt)
         out["variants"].append(
             {
                 "name": var.name,

@@ -27,6 +27,7 @@ the figures (:mod:`railjax.studies.paper.figures`).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import os
 import time
 from pathlib import Path
@@ -39,7 +40,6 @@ from railjax.analysis.modes import modes_vs_speed
 from railjax.common import jsonio, safeio
 from railjax.io.results import save_dataset, sweep_to_dataset
 from railjax.io.summary import summarise
-from railjax.model import trackspec
 from railjax.model.params import VehicleParams, to_dict
 from railjax.model.presets import load_preset
 from railjax.solve import sweep as sweep_mod
@@ -97,23 +97,29 @@ class _Clock:
 
 
 def reference_sweep(cfg: StudyConfig) -> SweepResult:
-    """The reference Monte Carlo: QN1/QN2 x 100/200 km/h x seeds, series kept, one sweep."""
+    """The reference Monte Carlo: QN1/QN2 x 100/200 km/h x seeds, series kept, one sweep.
+
+    On the study car's track scenario (``cfg.scenario``: sigma factor and band) when it has one;
+    the result's settings name it (``"scenario"``, also in ``results.nc``).
+    """
     cfg.log(
         f"paper: sweep {len(QUALITIES)} x {len(SPEEDS_KMH)} x {cfg.n_seeds} seeds x "
         f"{cfg.length_m:g} m"
     )
-    return sweep_mod.sweep(
+    res = sweep_mod.sweep(
         cfg.params,
         speeds_kmh=SPEEDS_KMH,
         qualities=QUALITIES,
         vmax_kmh=VMAX_KMH,
+        alignment_scale=cfg.scenario.alignment_scale,
         n_seeds=cfg.n_seeds,
         config=RunConfig(length_m=cfg.length_m, save_rate_hz=SAVE_RATE_HZ),
-        track=trackspec.TrackSpec(dx_m=DX_M),
+        track=cfg.track,
         progress=cfg.progress,
         chunk_size=CHUNK_SIZE,
         **cfg.sweep_checkpoint("reference"),
     )
+    return dataclasses.replace(res, settings={**res.settings, "scenario": cfg.scenario.to_dict()})
 
 
 def modal_analysis(params: VehicleParams, speeds_kmh=SPEEDS_KMH) -> tuple[dict, dict]:
@@ -170,6 +176,7 @@ def _settings(cfg: StudyConfig, result) -> dict:
         "include_gravity": st["include_gravity"],
         "small": bool(cfg.small),
         "preset_values": to_dict(cfg.params),
+        "scenario": cfg.scenario.to_dict(),
     }
 
 
@@ -223,6 +230,7 @@ def assemble_report(
         },
         "sensitivity": None,
         "validation": None,
+        "scenario": cfg.scenario.to_dict(),
         "settings": _settings(cfg, result),
     }
 
@@ -321,6 +329,8 @@ def run_paper_study(
     figures: bool = True,
     checkpoint: str | os.PathLike | None = None,
     identified: str | os.PathLike | bool | None = True,
+    scenario=False,
+    identified_with_scenario: bool = True,
 ) -> dict:
     """Run the paper's scenario as a Monte Carlo and write the report files.
 
@@ -349,6 +359,13 @@ def run_paper_study(
             (the study runs the as-read preset), none when it is; a name or file: that preset;
             ``False`` or ``None``: none (the reference alone, as before the identified preset
             existed).
+        scenario: the study car's track scenario: ``True`` applies ``preset``'s (each quality's
+            sigma times its ``alignment_scale``, its band, in the reference and sensitivity
+            runs; :func:`railjax.model.scenario.track_scenario`), a
+            :class:`railjax.model.scenario.TrackScenario` as given; ``False``: the standard
+            track. Reported as ``report["scenario"]``.
+        identified_with_scenario: apply the ``identified`` preset's scenario (default); ``False``
+            runs its car on the standard track.
 
     Returns:
         The report dict (also written to ``report.json``; see :mod:`railjax.studies.paper`), with
@@ -372,5 +389,7 @@ def run_paper_study(
         figures=figures,
         checkpoint=checkpoint,
         identified=identified,
+        scenario=scenario,
+        identified_with_scenario=identified_with_scenario,
     )
     return run_study(cfg, out_dir)

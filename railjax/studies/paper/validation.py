@@ -42,20 +42,24 @@ __all__ = [
 def validation_sweep(cfg: StudyConfig) -> SweepResult:
     """The identified preset over the reference's qualities, speeds and seeds (metrics only).
 
-    Its scenario is applied: each quality's D1 sigma times ``alignment_scale``
-    (:attr:`StudyConfig.identified_sigmas_m`) and the synthesised band
-    (:attr:`StudyConfig.identified_track`); the same seeds give the same random phases, so the
-    two runs differ by the car, the amplitude and the band only. The result is labelled with the
-    quality names (``"QN1"``, ``"QN2"``) whose sigmas it scaled.
+    Its scenario is applied (unless switched off: ``cfg.identified_track_scenario``): each
+    quality's D1 sigma times ``alignment_scale`` (:attr:`StudyConfig.identified_sigmas_m`) and
+    the synthesised band (:attr:`StudyConfig.identified_track`); the same seeds give the same
+    random phases, so the two runs differ by the car, the amplitude and the band only. The
+    result is labelled with the quality names (``"QN1"``, ``"QN2"``) whose sigmas it scaled, and
+    its settings name the scenario (``"scenario"``).
     """
     cfg.log(
         f"paper: validation sweep of {cfg.identified}, {len(QUALITIES)} x {len(SPEEDS_KMH)} x "
         f"{cfg.n_seeds} seeds x {cfg.length_m:g} m"
     )
+    sc = cfg.identified_track_scenario
     res = sweep_mod.sweep(
         cfg.identified_params,
         speeds_kmh=SPEEDS_KMH,
-        sigmas_m=cfg.identified_sigmas_m,
+        qualities=QUALITIES,
+        vmax_kmh=VMAX_KMH,
+        alignment_scale=sc.alignment_scale,
         n_seeds=cfg.n_seeds,
         config=RunConfig(length_m=cfg.length_m),
         track=cfg.identified_track,
@@ -63,8 +67,7 @@ def validation_sweep(cfg: StudyConfig) -> SweepResult:
         chunk_size=CHUNK_SIZE,
         **cfg.sweep_checkpoint("identified"),
     )
-    settings = {**res.settings, "qualities": list(QUALITIES), "vmax_kmh": VMAX_KMH}
-    return dataclasses.replace(res, qualities=QUALITIES, settings=settings)
+    return dataclasses.replace(res, settings={**res.settings, "scenario": sc.to_dict()})
 
 
 def label_peaks(peaks_hz, mode_records: list[dict]) -> list[dict]:
@@ -209,9 +212,10 @@ def validation_report(
     ist = id_result.settings
     identified = _preset_block(
         cfg.identified, cfg.identified_params, runs, id_modes, id_crit, id_result.sigmas_m,
-        (ist["lambda_min_m"], ist["lambda_max_m"]), cfg.identified_scenario,
+        (ist["lambda_min_m"], ist["lambda_max_m"]), cfg.identified_track_scenario.applied_values(),
     )  # fmt: skip
     identified["step_m"] = id_result.plan.step_m
+    identified["track_scenario"] = cfg.identified_track_scenario.to_dict()
     return {
         "note": VALIDATION_NOTE,
         "n_seeds": cfg.n_seeds,
