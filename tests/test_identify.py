@@ -201,6 +201,8 @@ def test_cli_identifies_writes_a_loadable_preset_and_reports_bounds(
     assert rc == 0
     report = json.loads(capsys.readouterr().out)
     assert report["unknowns"] == list(UNKNOWNS)
+    assert report["scenario"]["preset"] == "dumitriu2016" and not report["scenario"]["applied"]
+    assert report["alignment_scale_fixed"] == 1.0
     # The command fits the problem the API builds from the same settings: its start is ours.
     r0 = at_start[0]
     np.testing.assert_allclose(report["residuals_start"], r0, rtol=1e-9, atol=1e-15)

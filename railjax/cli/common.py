@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
 from pathlib import Path
 from typing import Any, NoReturn
@@ -74,8 +73,8 @@ def add_vehicle_arguments(
         action="append",
         default=[],
         metavar="NAME=VALUE",
-        help="override a parameter, SI units (repeatable; names and units below), e.g. "
-        "--set c_yc=20e3 (default: the preset's values)",
+        help="override a parameter, SI units (repeatable, each name once; names and units "
+        "below), e.g. --set c_yc=20e3 (default: the preset's values)",
     )
     parser.epilog = parameter_epilog()
 
@@ -90,6 +89,109 @@ def vehicle_params(args: argparse.Namespace):
         return load_preset(args.preset, **parse_assignments(args.set))
     except ParameterError as exc:
         raise CliError(str(exc)) from None
+
+
+def _band(text: str) -> tuple[float, float]:
+    lo, sep, hi = text.partition(":")
+    try:
+        if not sep:
+            raise ValueError
+        band = (float(lo), float(hi))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected LMIN:LMAX in m, got {text!r}") from None
+    if not (all(math.isfinite(x) for x in band) and 0 < band[0] < band[1]):
+        raise argparse.ArgumentTypeError(f"needs 0 < LMIN < LMAX [m], got {text!r}")
+    return band
+
+
+def add_scenario_arguments(
+    parser: argparse.ArgumentParser, *, band: bool = True, also: str = ""
+) -> None:
+    """``--no-scenario`` and (``band``) ``--band-m LMIN:LMAX``: the track a preset comes with.
+
+    A preset's ``"scenario"`` (:mod:`railjax.model.scenario`) is applied by default; an explicit
+    band (or, where a command has it, ``--sigma-mm``) replaces that part of it. ``also``: what
+    else ``--no-scenario`` switches off, for its help.
+    """
+    parser.add_argument(
+        "--no-scenario", action="store_true",
+        help="run the preset's vehicle alone on the standard track, without the preset's track "
+        f"scenario (its alignment_scale on each quality level's D1 sigma, its synthesised band)"
+        f"{also} (default: a preset's scenario is applied)",
+    )  # fmt: skip
+    if band:
+        parser.add_argument(
+            "--band-m", type=_band, default=None, metavar="LMIN:LMAX",
+            help="synthesised wavelength band [m], overlapping D1 (3-25 m), e.g. 3:120; "
+            "replaces a preset scenario's band (default: the preset scenario's, else 1:120)",
+        )  # fmt: skip
+
+
+def track_scenario(args: argparse.Namespace, *, sigma_option: str | None = None):
+    """The track scenario of ``--preset`` as this run applies it (bad scenario: CliError).
+
+    ``sigma_option``: the explicit sigma option given (``"--sigma-mm"``), which replaces the
+    scenario's ``alignment_scale``; ``--band-m`` replaces its band. See
+    :func:`railjax.model.scenario.track_scenario`.
+    """
+    from railjax.common.errors import ParameterError
+    from railjax.model.scenario import track_scenario as scenario_of
+
+    band = "--band-m" if getattr(args, "band_m", None) is not None else None
+    try:
+        return scenario_of(
+            args.preset,
+            apply=not getattr(args, "no_scenario", False),
+            overridden={"alignment_scale": sigma_option, "band_m": band},
+        )
+    except ParameterError as exc:
+        raise CliError(str(exc)) from None
+
+
+def scenario_track(args: argparse.Namespace, scenario, base=None):
+    """The run's :class:`~railjax.model.trackspec.TrackSpec`: ``--band-m``, else the scenario's.
+
+    Its band is checked now (CliError naming where it came from: ``--band-m`` or the preset's
+    scenario).
+    """
+    from railjax.model.spectrum import TrackError
+    from railjax.model.trackspec import TrackSpec
+
+    band = getattr(args, "band_m", None)
+    spec = scenario.track(TrackSpec() if base is None else base, band_m=band)
+    try:
+        spec.validate_band()
+    except TrackError as exc:
+        if band is not None:
+            raise CliError(f"--band-m {band[0]:g}:{band[1]:g}: {exc}") from None
+        if scenario.band_m is not None:
+            raise CliError(f"preset {scenario.preset}: scenario: {exc}") from None
+        raise CliError(str(exc)) from None
+    return spec
+
+
+def scenario_note(scenario, prefix: str = "") -> str | None:
+    """The line saying what of a preset's track scenario applies (``None``: the preset has none).
+
+    ``scenario``: a :class:`railjax.model.scenario.TrackScenario` or its ``to_dict()``.
+    """
+    d = scenario if isinstance(scenario, dict) else scenario.to_dict()
+    if d["alignment_scale"] is None and d["band_m"] is None:
+        return None
+    parts = []
+    if d["alignment_scale"] is not None:
+        parts.append(f"alignment_scale {d['alignment_scale']:.4g}")
+    if d["band_m"] is not None:
+        parts.append(f"band {d['band_m'][0]:g}-{d['band_m'][1]:g} m")
+    head = f"{prefix}track scenario of preset {d['preset']} ({', '.join(parts)})"
+    if d["disabled"]:
+        return f"{head} not applied (--no-scenario): the vehicle alone on the standard track"
+    over = d["overridden"]
+    if not d["applied"]:
+        return f"{head} replaced by {' and '.join(over.values())}"
+    if over:
+        return f"{head} applied, {', '.join(f'{k} replaced by {o}' for k, o in over.items())}"
+    return f"{head} applied"
 
 
 def save_figure(fig, path) -> None:
@@ -163,38 +265,60 @@ def add_memory_argument(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _writable_dir(d: Path) -> bool:
-    d = d if str(d) else Path(".")
-    return d.is_dir() and os.access(d, os.W_OK | os.X_OK)
+def _reason(exc: OSError) -> str:
+    return exc.strerror or str(exc)
 
 
 def check_output_file(option: str, path: Path | None) -> None:
-    """Refuse (CliError), before any work, a file ``path`` that cannot be written."""
+    """Refuse (CliError), before any work, a file ``path`` that cannot be written.
+
+    The proof is :func:`railjax.common.safeio.check_writable`: a temporary file created and
+    removed in its directory.
+    """
+    from railjax.common.safeio import NotWritableError, check_writable
+
     if path is None:
         return
-    if path.is_dir():
-        raise CliError(f"cannot write {option} {path}: it is a directory")
-    if not _writable_dir(path.parent):
-        raise CliError(f"cannot write {option} {path}: directory missing or not writable")
-    if path.exists() and not os.access(path, os.W_OK):
-        raise CliError(f"cannot write {option} {path}: file not writable")
+    try:
+        check_writable(path)
+    except NotWritableError as exc:
+        raise CliError(
+            f"cannot write {option} {path}: {exc.filename} is not writable ({_reason(exc)})"
+        ) from None
+    except IsADirectoryError:
+        raise CliError(f"cannot write {option} {path}: it is a directory") from None
+    except (FileNotFoundError, NotADirectoryError) as exc:
+        raise CliError(
+            f"cannot write {option} {path}: directory {exc.filename} missing or not a directory"
+        ) from None
+    except PermissionError:
+        raise CliError(f"cannot write {option} {path}: file not writable") from None
 
 
 def check_output_dir(option: str, path: Path | None) -> None:
     """Refuse (CliError) a directory ``path`` that neither is nor can be made writable.
 
     A missing directory is made later (with its parents): its nearest existing ancestor must
-    be a writable directory.
+    be a writable directory. The proof is :func:`railjax.common.safeio.check_writable`: a
+    temporary file created and removed in the directory (or that ancestor).
     """
+    from railjax.common.safeio import NotWritableError, check_writable
+
     if path is None:
         return
     if path.exists() and not path.is_dir():
         raise CliError(f"{option} must be a directory, {path} is a file")
-    parent = path
-    while not parent.exists() and parent != parent.parent:
-        parent = parent.parent if str(parent.parent) else Path(".")
-    if not _writable_dir(parent):
-        raise CliError(f"cannot write in {option} {path}: {parent} is not a writable directory")
+    try:
+        check_writable(path, directory=True)
+    except NotADirectoryError as exc:
+        raise CliError(
+            f"cannot write in {option} {path}: {exc.filename} is not a writable directory"
+        ) from None
+    except NotWritableError as exc:
+        raise CliError(
+            f"cannot write in {option} {path}: {exc.filename} is not a writable directory "
+            f"({_reason(exc)})"
+        ) from None
 
 
 def add_distributed_arguments(parser: argparse.ArgumentParser) -> None:

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 import os
 from collections.abc import Sequence
 
@@ -94,9 +95,16 @@ class SweepResult:
         return np.sum(self.metrics.diverged, axis=-1)
 
 
-def _levels(qualities, vmax_kmh, sigmas_m) -> tuple[np.ndarray, tuple[str, ...]]:
-    """D1-band sigmas [m] and their labels, from quality names or explicit sigmas."""
+def _levels(qualities, vmax_kmh, sigmas_m, scale=1.0) -> tuple[np.ndarray, tuple[str, ...]]:
+    """D1-band sigmas [m] and labels: quality names' (times ``scale``) or explicit sigmas'."""
+    if isinstance(scale, bool) or not (isinstance(scale, numbers.Real) and 0 < scale < math.inf):
+        raise ConfigError(f"alignment_scale must be a positive number, got {scale!r}")
     if sigmas_m is not None:
+        if scale != 1.0:
+            raise ConfigError(
+                "alignment_scale scales the quality levels' sigmas: with explicit sigmas_m, "
+                "give them as they are to run"
+            )
         sig = np.atleast_1d(check_numbers(sigmas_m, "sigmas_m", unit="m"))
         if sig.ndim != 1 or sig.size == 0 or np.any(~np.isfinite(sig)) or np.any(sig <= 0):
             raise ConfigError("sigmas_m must be a non-empty sequence of positive numbers [m]")
@@ -105,7 +113,7 @@ def _levels(qualities, vmax_kmh, sigmas_m) -> tuple[np.ndarray, tuple[str, ...]]
         qualities = (qualities,)
     if not qualities:
         raise ConfigError("at least one quality level is needed")
-    sig = np.array([quality_sigma(q, vmax_kmh) for q in qualities])
+    sig = np.array([quality_sigma(q, vmax_kmh) for q in qualities]) * float(scale)
     return sig, tuple(qualities)
 
 
@@ -175,6 +183,7 @@ def sweep(
     qualities: Sequence[str] = ("QN2",),
     vmax_kmh: float = 200.0,
     sigmas_m: Sequence[float] | None = None,
+    alignment_scale: float = 1.0,
     n_seeds: int = 16,
     seed0: int = 0,
     vary=None,
@@ -196,6 +205,9 @@ def sweep(
         qualities: UIC 518 levels (``"QN1"``, ``"QN2"``) for the speed class ``vmax_kmh``.
         vmax_kmh: the vehicle's maximum speed [km/h], which selects the level's sigma.
         sigmas_m: explicit D1-band standard deviations [m] instead of ``qualities``.
+        alignment_scale: factor on every quality level's D1-band sigma, keeping the levels'
+            names (a preset's scenario: :class:`railjax.model.scenario.TrackScenario`); not
+            with ``sigmas_m``. Recorded in the settings when not 1.
         n_seeds: number of track realisations.
         seed0: first seed; seeds are ``seed0 .. seed0 + n_seeds - 1``.
         vary: parameter sets replacing values of ``params`` (:mod:`railjax.model.vary`): a grid
@@ -248,19 +260,21 @@ def sweep(
     if not isinstance(track, TrackSpec):
         raise ConfigError(f"track must be a TrackSpec, got {type(track).__name__}")
     vmax_kmh = check_number(vmax_kmh, "vmax_kmh", unit="km/h", finite=False)  # kind; range: UIC 518
-    sig, labels = _levels(qualities, vmax_kmh, sigmas_m)
+    sig, labels = _levels(qualities, vmax_kmh, sigmas_m, alignment_scale)
     seed0, n_seeds = check_seeds(seed0, check_count("n_seeds", n_seeds))
     speeds = check_speeds_kmh(speeds_kmh, name="speeds_kmh")
     chunk_size, progress, keep_checkpoint, distribute = _check_run_switches(
         chunk_size, progress, keep_checkpoint, group_speeds, distribute, checkpoint
     )
     design = None if vary is None else parameter_design(vary)
+    n_sets = design.n_sets if design else 1
+    n_all = n_sets * len(sig) * len(speeds) * n_seeds
+    if design is not None:  # before the sets are validated and prepared: the base car's plan
+        _check_sweep(make_plan(config, params, speeds), n_all, chunk_size, track, n_sets)
     model, plan = _models_and_plan(params, design, config, speeds)
     track.validate(plan.track_length_m, config.lead_in_m)
     # Before any member array: one chunk plus what is kept of every member must fit.
-    n_all = (design.n_sets if design else 1) * len(sig) * len(speeds) * n_seeds
-    chunk_all = _chunk(chunk_size, plan, n_all, track.dx_m)
-    resources.check_run(plan, what="sweep", n_members=n_all, chunk=chunk_all, dx_m=track.dx_m)
+    _check_sweep(plan, n_all, chunk_size, track, n_sets)
     warn_single_device()
 
     seeds = np.arange(int(seed0), int(seed0) + n_seeds)
@@ -279,6 +293,8 @@ def sweep(
         "qualities": list(labels),
         "vmax_kmh": float(vmax_kmh),
         "sigmas_m": sig.tolist(),
+        # Named only when not 1, so that the results files of plain levels read as before.
+        **({"alignment_scale": float(alignment_scale)} if alignment_scale != 1.0 else {}),
         "speeds_kmh": speeds.tolist(),
         "n_seeds": n_seeds,
         "seed0": int(seed0),
@@ -365,6 +381,13 @@ def _member_grid(params, design, sig, speeds, seeds, plan):
         g_fh.ravel(),
     ]
     return flat, g_iv
+
+
+def _check_sweep(plan: RunPlan, n_members: int, chunk_size, track: TrackSpec, n_sets: int):
+    """The resource guard of a sweep of ``n_members`` (:mod:`railjax.common.resources`)."""
+    chunk = _chunk(chunk_size, plan, n_members, track.dx_m)
+    resources.check_run(plan, what="sweep", n_members=n_members, chunk=chunk, dx_m=track.dx_m,
+                        n_sets=n_sets)  # fmt: skip
 
 
 def _chunk(chunk_size: int | None, plan: RunPlan, n_members: int, dx_m) -> int:
