@@ -236,8 +236,8 @@ def test_sweep_on_one_device_of_several_cores_warns():
     code = (
         "import json, os, warnings, jax, railjax\n"
         "os.environ.pop('RAILJAX_HOST_DEVICES', None); railjax.configure()\n"
-        "from railjax import engine\n"
-        "from railjax.solve.sweep import RunConfig, TrackSpec, sweep\n"
+        "from railjax import RunConfig, TrackSpec, sweep\n"
+        "from railjax.solve import simulate\n"
         "def run(cores):\n"
         "    os.cpu_count = lambda: cores\n"
         "    with warnings.catch_warnings(record=True) as w:\n"
@@ -248,7 +248,7 @@ def test_sweep_on_one_device_of_several_cores_warns():
         "              normal_load_passes=0)))\n"
         "    return [[x.category.__name__, str(x.message), x.filename] for x in w]\n"
         "out = {'devices': jax.local_device_count(), 'eight': run(8), 'again': run(8)}\n"
-        "engine._warn_single_device.cache_clear()\n"
+        "simulate.warn_single_device.cache_clear()\n"
         "out['one'] = run(1)\n"
         "print(json.dumps(out))\n"
     )

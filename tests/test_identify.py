@@ -105,7 +105,7 @@ def test_residual_vector_and_weights(problem, at_start):
     ms = railjax.analysis.modes.modes(
         problem.car(problem.tunable.z0()), 200.0, problem.modes_options
     )
-    f = railjax.analysis.modes._hunting_mode_frequency(ms)
+    f = railjax.analysis.modes.hunting_mode_frequency(ms)
     assert aux["hunting_hz"] == pytest.approx(f, rel=1e-9)
     assert problem.hunting_target_hz == 3.6
     assert r[j("hunting_hz")] == pytest.approx(math.log(f / 3.6) / 0.03, rel=1e-9)
