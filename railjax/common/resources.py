@@ -366,7 +366,7 @@ def run_estimate(
     state = state_bytes(plan) * (1 + tangents)
     if reverse:
         seg_steps = plan.saves_per_segment * plan.n_sub
-        n_segments = -(-plan.n_saves // plan.saves_per_segment)
+        n_segments = plan.n_segments
         state += REVERSE_BYTES_PER_STEP * seg_steps + state_bytes(plan) * n_segments
     parts["state"] = chunk * state
     if plan.save:

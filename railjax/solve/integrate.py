@@ -336,16 +336,33 @@ def _step_function(plan: RunPlan, model: PreparedModel, track: Track, speed, ass
     return one_step
 
 
-def _segment_function(plan: RunPlan, one_step):
-    """``(carry, first save block, n blocks) -> (carry, outputs)``, checkpointed as a unit."""
+def _segment_function(plan: RunPlan, one_step, first_out):
+    """``(carry, first save block, n blocks) -> (carry, outputs)``, checkpointed as a unit.
+
+    One copy of the step in the program: a save block is a scan over its ``n_sub`` steps that
+    keeps the outputs of the first (``first_out``: their zeros), and blocks past ``n_saves`` (the
+    padding of the last segment, :func:`railjax.solve.plan.segment_length`) leave the carry as it
+    was. Both are selections, so the run is bitwise the one step after the other.
+    """
+    padded = plan.n_segments * plan.saves_per_segment > plan.n_saves
 
     def save_block(carry, s):
         k0 = s * plan.n_sub
-        carry, out = one_step(carry, k0)
-        if plan.n_sub > 1:
-            ks = k0 + 1 + jnp.arange(plan.n_sub - 1)
-            carry, _ = jax.lax.scan(lambda c, k: (one_step(c, k)[0], None), carry, ks)
-        return carry, out
+        if plan.n_sub == 1:
+            new, out = one_step(carry, k0)
+        else:
+
+            def sub_step(c, j):
+                state, kept = c
+                state, out = one_step(state, k0 + j)
+                if kept is not None:
+                    kept = jax.tree_util.tree_map(lambda o, p: jnp.where(j == 0, o, p), out, kept)
+                return (state, kept), None
+
+            (new, out), _ = jax.lax.scan(sub_step, (carry, first_out), jnp.arange(plan.n_sub))
+        if padded:
+            new = jax.tree_util.tree_map(lambda a, b: jnp.where(s < plan.n_saves, a, b), new, carry)
+        return new, out
 
     def segment(carry, s0, n_blocks: int):
         return jax.lax.scan(save_block, carry, s0 + jnp.arange(n_blocks))
@@ -394,24 +411,23 @@ def integrate(
     f_h = jnp.asarray(jnp.nan if hunting_hz is None else hunting_hz, dtype=jnp.float64)
     assessor = _assessor(plan, plan.step_m / speed, f_h)
     one_step = _step_function(plan, model, track, speed, assessor)
-    segment = _segment_function(plan, one_step)
-    per_seg = plan.saves_per_segment
-    n_full, rest = divmod(plan.n_saves, per_seg)
-
-    # Full segments in a scan, the remainder once: every segment is a jax.checkpoint unit.
-    full = jax.checkpoint(lambda c, s0: segment(c, s0, per_seg))
     start = _zero_accumulator()
     if assessor is not None:
         start["assess"] = assessor.init()
     carry = (y0, start)
-    outs = []
-    if n_full:
-        carry, out = jax.lax.scan(full, carry, jnp.arange(n_full) * per_seg)
-        if plan.save:
-            outs.append(jax.tree_util.tree_map(lambda a: a.reshape((-1,) + a.shape[2:]), out))
-    if rest:
-        carry, out = jax.checkpoint(lambda c: segment(c, n_full * per_seg, rest))(carry)
-        outs.append(out)
+    first_out = None
+    if plan.save:
+        shapes = jax.eval_shape(one_step, carry, 0)[1]
+        first_out = jax.tree_util.tree_map(lambda x: jnp.zeros(x.shape, x.dtype), shapes)
+    segment = _segment_function(plan, one_step, first_out)
+    per_seg = plan.saves_per_segment
+
+    # Whole segments in one scan, each a jax.checkpoint unit (reverse mode stores one carry per
+    # segment); the last one's padding is masked out and cut from the series.
+    full = jax.checkpoint(lambda c, s0: segment(c, s0, per_seg))
+    carry, out = jax.lax.scan(full, carry, jnp.arange(plan.n_segments) * per_seg)
+    if plan.save:
+        out = jax.tree_util.tree_map(lambda a: a.reshape((-1,) + a.shape[2:])[: plan.n_saves], out)
     _, acc = carry
     metrics = _finish_metrics(acc)
     if assessor is not None:
@@ -420,9 +436,7 @@ def integrate(
         )
     if not plan.save:
         return metrics, None
-    t, a, u, sum_y, y_wheel, q_wheel, state = jax.tree_util.tree_map(
-        lambda *x: jnp.concatenate(x, axis=0), *outs
-    )
+    t, a, u, sum_y, y_wheel, q_wheel, state = out
     series = Series(
         time=t, distance=speed * t, acc=a, u=u, sum_y=sum_y, y=y_wheel, q=q_wheel, state=state
     )

@@ -115,6 +115,24 @@ class RunConfig:
         return self.save_spacing_m is not None or self.save_rate_hz is not None
 
 
+def segment_length(n_blocks: int, target: float) -> int:
+    """Save blocks per checkpointed segment: near ``target``, padding the run as little as can be.
+
+    The loop runs whole segments only (one copy of the step in the compiled program: a separate
+    remainder loop would double the compile time), so ``n_segments * length - n_blocks`` blocks
+    are padding, computed and masked out. Among the lengths within a factor 2 of ``target`` the
+    one with the least padding (a divisor of ``n_blocks`` has none), then the nearest to it.
+    """
+    target = max(1.0, float(target))
+    lo, hi = max(1, math.ceil(target / 2)), max(1, min(n_blocks, math.floor(2 * target)))
+    if lo > hi:
+        return max(1, min(n_blocks, round(target)))
+    return min(
+        range(lo, hi + 1),
+        key=lambda d: ((-n_blocks) % d, abs(math.log(d / target)), d),
+    )
+
+
 @dataclasses.dataclass(frozen=True)
 class RunPlan:
     """Static layout of a run (hashable, part of the compile key; no speed, no parameter value).
@@ -168,7 +186,12 @@ class RunPlan:
         Reverse-mode differentiation then stores one carry per segment and recomputes one
         segment at a time: memory O(sqrt(n_steps)) instead of O(n_steps).
         """
-        return max(1, round(math.sqrt(self.n_steps) / self.n_sub))
+        return segment_length(self.n_saves, math.sqrt(self.n_steps) / self.n_sub)
+
+    @property
+    def n_segments(self) -> int:
+        """Checkpointed segments; the last may run past ``n_saves`` (padding, masked out)."""
+        return -(-self.n_saves // self.saves_per_segment)
 
     @property
     def track_length_m(self) -> float:
