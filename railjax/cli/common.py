@@ -19,8 +19,36 @@ def emit_error(message: str) -> int:
     return 2
 
 
+class HelpFormatter(argparse.HelpFormatter):
+    """argparse's formatter, keeping lines indented by two spaces as they are (tables).
+
+    Descriptions and epilogs are re-wrapped as usual, except such lines (the parameter list).
+    """
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        out, prose = [], []
+
+        def flush():
+            if prose:
+                out.append(super(HelpFormatter, self)._fill_text(" ".join(prose), width, indent))
+                prose.clear()
+
+        for line in text.splitlines():
+            if line.startswith("  "):
+                flush()
+                out.append(indent + line)
+            else:
+                prose.append(line)
+        flush()
+        return "\n".join(out)
+
+
 class ArgumentParser(argparse.ArgumentParser):
     """argparse that reports errors on one line (no usage dump) and exits with status 2."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", HelpFormatter)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> NoReturn:  # noqa: D102
         sys.exit(emit_error(f"{self.prog}: {message}"))
@@ -43,11 +71,12 @@ def log(message: str) -> None:
 
 
 def parameter_epilog() -> str:
-    """Every parameter name with its SI unit, for the help of the commands that take them."""
-    from railjax.model.params import UNITS
+    """Every parameter: name, SI unit and meaning, one per line, for the commands that take them."""
+    from railjax.model.names import MEANINGS, UNITS
 
-    names = ", ".join(f"{n} [{u}]" for n, u in UNITS.items())
-    return f"parameters (for --set, --vary, --params), SI units: {names}"
+    width = max(len(f"{n} [{u}]") for n, u in UNITS.items())
+    rows = "\n".join(f"  {f'{n} [{u}]':<{width}}  {MEANINGS[n]}" for n, u in UNITS.items())
+    return f"parameters (for --set, --vary, --params), SI units, per element:\n{rows}"
 
 
 def add_vehicle_arguments(

@@ -22,7 +22,7 @@ _OUT_SUFFIXES = (".csv", ".npz")
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Register the ``track`` sub-command."""
-    from railjax.model.spectrum import QUALITIES
+    from railjax.model.names import QUALITIES
 
     p = subparsers.add_parser(
         "track",

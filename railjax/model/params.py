@@ -34,6 +34,7 @@ from railjax.common.checks import check_numbers, describe
 
 # Defined in railjax.common.errors with the other input errors; importable from here as before.
 from railjax.common.errors import ConfigError, ParameterError
+from railjax.model.names import UNITS
 
 
 def _group(cls):
@@ -149,32 +150,6 @@ GROUPS: dict[str, type] = {
     "track": TrackParams,
 }
 
-UNITS: dict[str, str] = {
-    **{n: "kg" for n in ("m_c", "m_b", "m_w")},
-    **{n: "kg m^2" for n in ("J_xc", "J_zc", "J_xb", "J_zb", "J_xw", "J_zw", "J_yw")},
-    **{n: "m" for n in ("a_c", "a_b", "b_c", "b_b", "h_c", "h_b1", "h_b2", "h_floor")},
-    **{n: "N/m" for n in ("k_yc", "k_zc", "k_xc", "k_yb", "k_zb", "k_xb", "k_yr")},
-    "k_roll_c": "N m/rad",
-    **{n: "N s/m" for n in ("c_yc", "c_zc", "c_xc", "c_yb", "c_zb", "c_xb")},
-    "r0": "m",
-    "e0": "m",
-    "gamma0": "rad",
-    "conicity": "1",
-    "eps_gamma": "1",
-    "roll_coeff": "1",
-    "wheel_transverse_radius": "m",
-    "rail_crown_radius": "m",
-    "young_modulus": "Pa",
-    "poisson_ratio": "1",
-    "mu": "1",
-    "polach_kA": "1",
-    "polach_kS": "1",
-    "polach_A": "1",
-    "polach_B": "s/m",
-    "clearance": "m",
-    "flange_smoothing": "m",
-}
-
 
 @dataclasses.dataclass(frozen=True)
 class _Rule:
@@ -241,7 +216,7 @@ _RULES: dict[str, _Rule] = {
 }  # fmt: skip
 
 PARAMETER_LIST_HINT = (
-    "the full list with units: `railjax simulate --help` or railjax.model.params.parameter_names()"
+    "names, units and meanings: `railjax simulate --help` or railjax.model.params.parameter_names()"
 )
 """Where the valid parameter names are listed (ends the unknown-name messages)."""
 
