@@ -55,6 +55,8 @@ _LAZY = {
     "check_gradient": "railjax.studies.tuning_problem",
     "tune": "railjax.studies.tune",
     "identify": "railjax.studies.identify",
+    "identification_problem": "railjax.studies.identification",
+    "IdentifySettings": "railjax.studies.identification",
     # errors
     "ConfigError": "railjax.common.errors",
     "ParameterError": "railjax.common.errors",

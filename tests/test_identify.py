@@ -7,6 +7,7 @@ Tiny runs (3 seeds x 60 m at 100 and 200 km/h): every test shares the module's c
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import json
 import math
 
@@ -288,3 +289,22 @@ def test_cli_bad_arguments(capsys, argv, message):
     assert main(["identify", *argv]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("railjax: error:") and message in err[0], err
+
+
+def test_settings_object_and_keywords_are_one_definition(params):
+    """identify and identification_problem share IdentifySettings: keywords are its fields."""
+    S = railjax.IdentifySettings
+    s = S.of(n_seeds=5, length_m=300.0)
+    assert (s.n_seeds, s.length_m, s.lead_in_m) == (5, 300.0, S().lead_in_m)
+    assert S.of(s, seed0=3) == dataclasses.replace(s, seed0=3)
+    with pytest.raises(TypeError, match="unknown identification setting.*n_seed;"):
+        railjax.identification_problem(params, n_seed=4)
+    with pytest.raises(TypeError, match="unknown identification setting"):
+        railjax.identify(params, iteration=3)
+    with pytest.raises(railjax.ConfigError, match="settings must be an IdentifySettings"):
+        railjax.identify(params, settings={"n_seeds": 4})
+    with pytest.raises(railjax.ConfigError, match="n_seeds must be at least 3"):
+        railjax.identify(params, settings=s, n_seeds=2)
+    # The runner's own keywords are not settings, and no setting is spelt twice.
+    runner = set(inspect.signature(railjax.identify).parameters) - {"settings", "changes"}
+    assert runner.isdisjoint({f.name for f in dataclasses.fields(S)} - {"unknowns"})

@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from railjax.cli import main
+from railjax.common.errors import ConfigError
 from railjax.studies import paper
 
 NOTEBOOK = Path(__file__).resolve().parents[1] / "notebooks" / "01_paper_study.ipynb"
@@ -503,3 +504,14 @@ def test_notebook_runs(tmp_path):
         o for c in nb.cells if c.cell_type == "code" for o in c.outputs if o.output_type == "error"
     ]
     assert not errors
+
+
+def test_run_paper_study_takes_a_config_or_its_settings(tmp_path):
+    cfg = paper.StudyConfig.make(small=True)
+    with pytest.raises(TypeError, match="not both"):
+        paper.run_paper_study(tmp_path / "r", cfg, small=True)
+    with pytest.raises(ConfigError, match="config must be a StudyConfig"):
+        paper.run_paper_study(tmp_path / "r", {"small": True})
+    with pytest.raises(TypeError, match="n_seed"):
+        paper.run_paper_study(tmp_path / "r", n_seed=3)
+    assert not (tmp_path / "r").exists()

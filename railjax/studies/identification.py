@@ -388,41 +388,83 @@ def check_identification(params, names, box, config: RunConfig, track: TrackSpec
     return plans
 
 
-def identification_problem(
-    params: VehicleParams,
-    unknowns: Sequence[str] | None = None,
-    *,
-    bounds: Mapping[str, tuple[float, float]] | None = None,
-    start: Mapping[str, float] | None = None,
-    n_seeds: int = 8,
-    seed0: int = 0,
-    length_m: float = 1000.0,
-    lead_in_m: float = 100.0,
-    options: ModelOptions = ModelOptions(),
-    modes_options: ModelOptions | None = None,
-    track: TrackSpec = TrackSpec(),
-    alignment_scale: float = 1.0,
-) -> IdentifyProblem:
-    """Validate an identification and weigh its Table 2 residuals (one forward run).
+@dataclasses.dataclass(frozen=True)
+class IdentifySettings:
+    """What an identification fits and on which runs.
 
-    Args:
-        params: the starting car (e.g. ``load_preset("dumitriu2016")``).
+    One definition for the builder (:func:`identification_problem`) and the runner
+    (:func:`railjax.studies.identify.identify`), which take it as ``settings=`` or its fields as
+    keywords.
+
+    Attributes:
         unknowns: names to fit (:data:`UNKNOWNS`, or any vehicle parameter with ``bounds``);
-            default :data:`DEFAULT_UNKNOWNS`.
+            ``None``: :data:`DEFAULT_UNKNOWNS`.
         bounds: ``{name: (lo, hi)}`` [SI] replacing the default ranges.
         start: starting values [SI] (default: the car's; 1 for ``alignment_scale``).
-        n_seeds: QN2 realisations per speed (the median is over them).
+        n_seeds: QN2 realisations per speed (the median is over them; at least 3).
         seed0: first seed.
         length_m: evaluated length per run [m] (the paper study's is 1000 m).
         lead_in_m: lead-in before it [m].
         options: model options (the paper's scenario: Polach creep, exact flange).
-        modes_options: options of the linearisation for the hunting line (default ``options``).
+        modes_options: options of the linearisation for the hunting line (``None``: ``options``).
         track: synthesis settings (the band: ``lambda_min_m``, ``lambda_max_m``).
         alignment_scale: the track's factor on the QN2 sigma (a preset's scenario,
             :class:`railjax.model.scenario.TrackScenario`): the starting value of the unknown
             ``alignment_scale`` when it is fitted (unless ``start`` names it), a fixed factor
             otherwise.
     """
+
+    unknowns: Sequence[str] | None = None
+    bounds: Mapping[str, tuple[float, float]] | None = None
+    start: Mapping[str, float] | None = None
+    n_seeds: int = 8
+    seed0: int = 0
+    length_m: float = 1000.0
+    lead_in_m: float = 100.0
+    options: ModelOptions = ModelOptions()
+    modes_options: ModelOptions | None = None
+    track: TrackSpec = TrackSpec()
+    alignment_scale: float = 1.0
+
+    @classmethod
+    def of(cls, settings: IdentifySettings | None = None, **changes) -> IdentifySettings:
+        """``settings`` (default: the defaults) with ``changes`` applied, names checked."""
+        if settings is None:
+            settings = cls()
+        elif not isinstance(settings, cls):
+            raise ConfigError(
+                f"settings must be an IdentifySettings, got {type(settings).__name__}"
+            )
+        known = [f.name for f in dataclasses.fields(cls)]
+        unknown = sorted(set(changes) - set(known))
+        if unknown:
+            raise TypeError(
+                f"unknown identification setting(s) {', '.join(unknown)}; known: {', '.join(known)}"
+            )
+        return dataclasses.replace(settings, **changes)
+
+
+def identification_problem(
+    params: VehicleParams,
+    unknowns: Sequence[str] | None = None,
+    *,
+    settings: IdentifySettings | None = None,
+    **changes,
+) -> IdentifyProblem:
+    """Validate an identification and weigh its Table 2 residuals (one forward run).
+
+    Args:
+        params: the starting car (e.g. ``load_preset("dumitriu2016")``).
+        unknowns: names to fit (shorthand for the setting of that name).
+        settings: :class:`IdentifySettings` (default: its defaults).
+        **changes: fields of :class:`IdentifySettings` to change, e.g. ``n_seeds=4``.
+    """
+    if unknowns is not None:
+        changes["unknowns"] = unknowns
+    s = IdentifySettings.of(settings, **changes)
+    unknowns, bounds, start, n_seeds, seed0 = s.unknowns, s.bounds, s.start, s.n_seeds, s.seed0
+    length_m, lead_in_m, options, track = s.length_m, s.lead_in_m, s.options, s.track
+    modes_options, alignment_scale = s.modes_options, s.alignment_scale
     require_float64()
     validate_params(params)
     if not isinstance(track, TrackSpec):

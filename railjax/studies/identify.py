@@ -15,14 +15,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
 from railjax.common.checks import check_count, check_flag, check_numbers, describe
 from railjax.common.errors import ConfigError
 from railjax.common.progress import progress_bar
-from railjax.model.options import ModelOptions
 from railjax.model.params import (
     UNITS,
     VehicleParams,
@@ -39,6 +38,7 @@ from railjax.studies.identification import (
     U_LIMIT_M,
     UNKNOWNS,
     IdentifyProblem,
+    IdentifySettings,
     identification_problem,
     paper_cells,
 )
@@ -312,60 +312,45 @@ def identify(
     params: VehicleParams,
     unknowns: Sequence[str] | None = None,
     *,
-    bounds: Mapping[str, tuple[float, float]] | None = None,
-    start: Mapping[str, float] | None = None,
-    n_seeds: int = 8,
-    seed0: int = 0,
-    length_m: float = 1000.0,
-    lead_in_m: float = 100.0,
-    options: ModelOptions = ModelOptions(),
-    modes_options: ModelOptions | None = None,
-    track: TrackSpec = TrackSpec(),
-    alignment_scale: float = 1.0,
+    settings: IdentifySettings | None = None,
     band_grid: tuple[Sequence[float], Sequence[float]] | None = None,
     iterations: int = 15,
     progress: bool = False,
     log=None,
+    **changes,
 ) -> IdentifyResult:
     """Fit ``unknowns`` to the paper's observables (module docstring), then score the band grid.
 
     Args:
         params: the starting car.
-        unknowns: names to fit (default :data:`DEFAULT_UNKNOWNS`).
-        bounds: ``{name: (lo, hi)}`` [SI] replacing the default ranges.
-        start: starting values [SI].
-        n_seeds: QN2 realisations per speed.
-        seed0: first seed.
-        length_m: evaluated length per run [m].
-        lead_in_m: lead-in [m].
-        options: model options of the runs.
-        modes_options: options of the linearisation for the hunting line (default ``options``).
-        track: synthesis settings (the starting band).
-        alignment_scale: the track's factor on the QN2 sigma: the start of the unknown
-            ``alignment_scale``, or a fixed factor when it is not fitted
-            (:func:`railjax.studies.identification.identification_problem`).
+        unknowns: names to fit (shorthand for the setting of that name; default
+            :data:`DEFAULT_UNKNOWNS`).
+        settings: what is fitted on which runs,
+            :class:`railjax.studies.identification.IdentifySettings` (default: its defaults).
         band_grid: ``(lambda_min values, lambda_max values)`` [m] scored with the fitted
             unknowns after the first fit; the best point is refitted. ``None``: the band of
-            ``track`` only (no grid).
+            the settings' ``track`` only (no grid).
         iterations: Levenberg-Marquardt iterations per fit (at most).
         progress: progress bars on stderr.
         log: ``callable(str)`` for progress lines (e.g. ``print`` to stderr), or ``None``.
+        **changes: fields of the settings to change, e.g. ``n_seeds=4, length_m=300.0``.
 
     Returns:
         :class:`IdentifyResult`.
     """
     iterations = check_count("iterations", iterations)
+    if unknowns is not None:
+        changes["unknowns"] = unknowns
+    settings = IdentifySettings.of(settings, **changes)
+    track = settings.track
     if not isinstance(track, TrackSpec):
         raise ConfigError(f"track must be a TrackSpec, got {type(track).__name__}")
-    config = RunConfig(length_m=length_m, lead_in_m=lead_in_m, options=options)  # the lengths
+    config = RunConfig(length_m=settings.length_m, lead_in_m=settings.lead_in_m,
+                       options=settings.options)  # fmt: skip
     band_grid = check_band_grid(band_grid, track, config.length_m, config.lead_in_m)
     progress = check_flag(progress, "progress")
     say = log or (lambda _m: None)
-    problem = identification_problem(params, unknowns, bounds=bounds, start=start,
-                                     n_seeds=n_seeds, seed0=seed0, length_m=length_m,
-                                     lead_in_m=lead_in_m, options=options,
-                                     modes_options=modes_options, track=track,
-                                     alignment_scale=alignment_scale)  # fmt: skip
+    problem = identification_problem(params, settings=settings)
     z0 = problem.tunable.z0()
     r0, aux0 = problem.evaluate(z0)
     say(f"identify: start loss {float(r0 @ r0):.4g} with {', '.join(problem.names)}")

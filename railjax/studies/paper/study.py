@@ -38,6 +38,7 @@ from railjax.analysis import spectra
 from railjax.analysis.critical_speed import find_critical_speed
 from railjax.analysis.modes import modes_vs_speed
 from railjax.common import jsonio, safeio
+from railjax.common.errors import ConfigError
 from railjax.io.results import save_dataset, sweep_to_dataset
 from railjax.io.summary import summarise
 from railjax.model.params import VehicleParams, to_dict
@@ -317,55 +318,23 @@ def run_study(cfg: StudyConfig, out_dir: str | os.PathLike = "report") -> dict:
 
 
 def run_paper_study(
-    out_dir: str | os.PathLike = "report",
-    *,
-    n_seeds: int | None = None,
-    length_m: float | None = None,
-    params: VehicleParams | None = None,
-    preset: str = PRESET,
-    sensitivity: bool = True,
-    progress: bool = False,
-    small: bool = False,
-    figures: bool = True,
-    checkpoint: str | os.PathLike | None = None,
-    identified: str | os.PathLike | bool | None = True,
-    scenario=False,
-    identified_with_scenario: bool = True,
+    out_dir: str | os.PathLike = "report", config: StudyConfig | None = None, **settings
 ) -> dict:
     """Run the paper's scenario as a Monte Carlo and write the report files.
 
     Args:
         out_dir: directory for ``report.md``, ``report.json``, ``results.nc`` and the figures
             (created if missing).
-        n_seeds: track realisations (default 24; 2 with ``small``).
-        length_m: evaluated length per run [m] (default 1000; 60 with ``small``).
-        params: vehicle parameters (default: the unmodified ``dumitriu2016`` preset).
-        preset: the name or file ``params`` came from, for the report.
-        sensitivity: also run the one-change-at-a-time sensitivity variants (QN2, both speeds,
-            ``min(8, n_seeds)`` seeds; 2 with ``small``).
-        progress: stage lines and progress bars on stderr.
-        small: test size (also selected by the environment variable ``RAILJAX_SMALL=1``).
-        figures: write the PNG figures.
-        checkpoint: a directory keeping the finished chunks of each of the study's sweeps
-            (:mod:`railjax.solve.checkpoint`, one inside it per sweep); called again with the same
-            arguments after a kill, the study loads them and computes the rest: ``results.nc``
-            is bitwise that of an uninterrupted study (``report.json`` differs only in its
-            timings). Deleted once the files are written. ``None``: no checkpoint.
-        identified: a second preset run beside the reference, its scenario applied
-            (:func:`railjax.model.presets.preset_scenario`), over the same qualities, speeds and
-            seeds (no sensitivity runs), for the report's section "Identified preset (validation)"
-            (``report["validation"]``) and ``results-identified.nc``. ``True`` (default):
-            :data:`~railjax.studies.paper.scenario.IDENTIFIED_PRESET` when ``params`` is not given
-            (the study runs the as-read preset), none when it is; a name or file: that preset;
-            ``False`` or ``None``: none (the reference alone, as before the identified preset
-            existed).
-        scenario: the study car's track scenario: ``True`` applies ``preset``'s (each quality's
-            sigma times its ``alignment_scale``, its band, in the reference and sensitivity
-            runs; :func:`railjax.model.scenario.track_scenario`), a
-            :class:`railjax.model.scenario.TrackScenario` as given; ``False``: the standard
-            track. Reported as ``report["scenario"]``.
-        identified_with_scenario: apply the ``identified`` preset's scenario (default); ``False``
-            runs its car on the standard track.
+        config: what the study runs, a :class:`StudyConfig`; ``None``: built from ``settings``.
+        **settings: the keywords of :meth:`StudyConfig.make` (with ``config=None``): ``n_seeds``
+            (default 24; 2 with ``small``), ``length_m`` [m] (1000; 60 with ``small``),
+            ``params`` and ``preset``, ``sensitivity`` (the one-change-at-a-time variants),
+            ``progress``, ``small`` (test size; also ``RAILJAX_SMALL=1``), ``figures``,
+            ``checkpoint`` (a directory keeping each sweep's finished chunks: called again
+            after a kill, the study resumes and ``results.nc`` is bitwise that of an
+            uninterrupted study), ``identified`` (a second preset run beside the reference for
+            the section "Identified preset (validation)"), ``scenario`` and
+            ``identified_with_scenario`` (the track scenarios applied).
 
     Returns:
         The report dict (also written to ``report.json``; see :mod:`railjax.studies.paper`), with
@@ -373,23 +342,14 @@ def run_paper_study(
 
     Raises:
         railjax.common.errors.ConfigError: invalid size (``n_seeds < 1``, ``length_m <= 0``, a
-        length
-            too short for the spectra); :class:`railjax.common.errors.ResourceError` (a
+            length too short for the spectra); :class:`railjax.common.errors.ResourceError` (a
             ConfigError): a study too large for the limits of :mod:`railjax.common.resources`,
             refused before ``out_dir`` is created.
     """
-    cfg = StudyConfig.make(
-        n_seeds,
-        length_m,
-        params=params,
-        preset=preset,
-        sensitivity=sensitivity,
-        progress=progress,
-        small=small,
-        figures=figures,
-        checkpoint=checkpoint,
-        identified=identified,
-        scenario=scenario,
-        identified_with_scenario=identified_with_scenario,
-    )
-    return run_study(cfg, out_dir)
+    if config is None:
+        config = StudyConfig.make(**settings)
+    elif settings:
+        raise TypeError(f"give a StudyConfig or its settings, not both ({', '.join(settings)})")
+    elif not isinstance(config, StudyConfig):
+        raise ConfigError(f"config must be a StudyConfig, got {type(config).__name__}")
+    return run_study(config, out_dir)
