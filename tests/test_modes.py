@@ -269,6 +269,36 @@ def test_sway_labels_follow_the_roll_centre():
     assert checked == 2
 
 
+def test_pair_labels_say_in_phase_or_anti_phase_from_the_eigenvectors():
+    # The car is symmetric fore and aft: its bogie and wheelset modes come in near pairs, one
+    # with the front and rear members in phase, one in anti-phase. Checked against eig's vectors.
+    from railjax.analysis.modes import modes
+    from railjax.model.linearise import linearise
+
+    params = railjax.load_preset()
+    a = np.asarray(linearise(params, 200.0))
+    lam, vec = np.linalg.eig(a)
+    ms = modes(params, 200.0)
+    members = {}
+    for f, label in zip(ms.frequency_hz, ms.dominant, strict=True):
+        if not label.startswith(("bogie", "wheelset")):
+            continue
+        body_kind, member = label.split(", ")
+        assert member in ("in phase", "anti-phase", "front", "rear"), label
+        k = np.argmin(np.abs(lam.imag / (2 * np.pi) - f) + (lam.imag <= 0))
+        v = vec[cv.N_Q : 2 * cv.N_Q, k]  # velocities
+        pair = {"bogie lateral": cv.I_Y_B, "bogie roll": cv.I_ROLL_B, "bogie yaw": cv.I_YAW_B,
+                "wheelset lateral": cv.I_Y_W, "wheelset yaw": cv.I_YAW_W}[body_kind]  # fmt: skip
+        half = len(pair) // 2
+        corr = np.real(np.vdot(v[list(pair[half:])], v[list(pair[:half])]))
+        if member in ("in phase", "anti-phase"):
+            assert (corr > 0) == (member == "in phase"), (f, label, corr)
+        members.setdefault((body_kind, round(f, 1)), set()).add(member)
+    # The 4.4 Hz bogie lateral pair and the wheelset yaw pairs: one of each.
+    assert members[("bogie lateral", 4.4)] == {"in phase", "anti-phase"}
+    assert sum(m == {"in phase", "anti-phase"} for m in members.values()) >= 4
+
+
 def test_campbell_diagram(ref):
     from matplotlib.figure import Figure
 

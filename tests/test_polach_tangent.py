@@ -165,7 +165,7 @@ def test_polach_hunting_at_200_kmh(params):
         (i for i, d in enumerate(ms.dominant) if d.startswith(("bogie", "wheelset"))),
         key=lambda i: ms.damping_ratio[i],
     )
-    assert ms.dominant[i] == "bogie lateral"
+    assert ms.dominant[i].startswith("bogie lateral")
     assert ms.frequency_hz[i] == pytest.approx(4.358, abs=0.005)
     assert ms.damping_ratio[i] == pytest.approx(0.0724, abs=0.0005)
     assert critical_speed_mod.critical_speed(params, 150.0, 350.0, options=POLACH) == pytest.approx(

@@ -89,6 +89,20 @@ _BODY_KIND = ("carbody",) * 3 + ("bogie",) * 6 + ("wheelset",) * 12
 _DOF_KIND = (
     ("lateral", "roll", "yaw") * 3 + ("lateral", "yaw") * cv.N_WHEELSETS + ("spin",) * cv.N_SPIN
 )
+# The motions that come in a front/rear pair (the car is symmetric fore and aft), and the DOF
+# indices (of q) of the front and the rear member: bogie 1 against bogie 2, wheelsets 1, 2 against
+# 3, 4 (the same place in their bogie).
+PAIRED_KINDS = (("bogie", "lateral"), ("bogie", "roll"), ("bogie", "yaw"),
+                ("wheelset", "lateral"), ("wheelset", "yaw"))  # fmt: skip
+_PAIR_INDICES = (
+    ((cv.I_Y_B[0],), (cv.I_Y_B[1],)),
+    ((cv.I_ROLL_B[0],), (cv.I_ROLL_B[1],)),
+    ((cv.I_YAW_B[0],), (cv.I_YAW_B[1],)),
+    (cv.I_Y_W[:2], cv.I_Y_W[2:]),
+    (cv.I_YAW_W[:2], cv.I_YAW_W[2:]),
+)
+ONE_SIDED = 0.9
+"""Share of a paired motion's energy in one member above which a mode is that member's alone."""
 NEUTRAL_RTOL = 1e-9  # |lam| below this times the spectral radius counts as a neutral eigenvalue
 # |Im lam| below this times |lam| (zeta > 1 - 5e-9) counts as real: rounding splits the repeated
 # real roots of the identical front and rear bogies into such pairs.
@@ -106,11 +120,15 @@ class Spectrum:
             (:data:`railjax.model.conventions.DOF_LABELS`) in each eigenvector; rows sum to 1.
         sway: (38,) ``Re(v_y_c * conj(v_roll_c))`` [m rad /s^2]: its sign tells lower sway
             (< 0, roll centre below the carbody's centre of mass) from upper sway (> 0).
+        phase: (38, 5) cosine of the phase between the front and the rear bogie's motion in each
+            of :data:`PAIRED_KINDS` (bogie lateral, roll, yaw; wheelset lateral, yaw: wheelsets 1,
+            2 against 3, 4), ``Re(sum a conj b) / (|a| |b|)``: +1 in phase, -1 in anti-phase.
     """
 
     eigenvalues: jax.Array
     shares: jax.Array
     sway: jax.Array
+    phase: jax.Array
 
 
 def spectrum_si(model: PreparedModel, speed, options: ModelOptions) -> Spectrum:
@@ -130,7 +148,13 @@ def spectrum_si(model: PreparedModel, speed, options: ModelOptions) -> Spectrum:
     # depth -y_c / roll_c, below the centre of mass when Re(y_c / roll_c) < 0 (lower sway). The
     # common factor lam of the velocity entries cancels in the ratio.
     sway = jnp.real(vel[cv.I_Y_C] * jnp.conj(vel[cv.I_ROLL_C]))
-    return Spectrum(eigenvalues=lam, shares=shares.T, sway=sway)
+    cosines = []
+    for front, rear in _PAIR_INDICES:
+        a, b = vel[jnp.array(front)], vel[jnp.array(rear)]
+        norm = jnp.sqrt(jnp.sum(jnp.abs(a) ** 2, axis=0) * jnp.sum(jnp.abs(b) ** 2, axis=0))
+        corr = jnp.real(jnp.sum(a * jnp.conj(b), axis=0))
+        cosines.append(corr / jnp.where(norm > 0, norm, 1.0))
+    return Spectrum(eigenvalues=lam, shares=shares.T, sway=sway, phase=jnp.stack(cosines, axis=-1))
 
 
 def spectrum(model: PreparedModel, speed_kmh, options: ModelOptions = KALKER) -> Spectrum:
@@ -170,7 +194,8 @@ def spectra(params: VehicleParams, speeds_kmh, options: ModelOptions = KALKER) -
         options: static model choices.
 
     Returns:
-        numpy arrays: ``eigenvalues (n, 38)``, ``shares (n, 38, 21)``, ``sway (n, 38)``.
+        numpy arrays: ``eigenvalues (n, 38)``, ``shares (n, 38, 21)``, ``sway (n, 38)``,
+        ``phase (n, 38, 5)``.
 
     Raises:
         railjax.ConfigError: a speed outside the accepted range, or none at all; ``options`` not
@@ -187,15 +212,20 @@ def spectra(params: VehicleParams, speeds_kmh, options: ModelOptions = KALKER) -
 # --- labelling and the numpy mode sets ---------------------------------------------------------
 
 
-def label_mode(share: np.ndarray, sway: float | None = None) -> tuple[str, str]:
+def label_mode(
+    share: np.ndarray, sway: float | None = None, phase: np.ndarray | None = None
+) -> tuple[str, str]:
     """``(body label, dominant DOF label)`` of one mode from its ``(21,)`` energy shares.
 
     The body label is the body kind with the largest summed share (carbody, bogie, wheelset),
     then its DOF kind with the largest summed share, e.g. ``"bogie yaw"``, ``"wheelset lateral"``.
     A carbody lateral/roll mode becomes ``"carbody lower sway"`` (``sway < 0``) or
-    ``"carbody upper sway"`` (``sway > 0``) when ``sway`` (see :class:`Spectrum`) is given. The DOF
-    label is the single entry of :data:`railjax.model.conventions.DOF_LABELS` with the largest
-    share.
+    ``"carbody upper sway"`` (``sway > 0``) when ``sway`` (see :class:`Spectrum`) is given. With
+    ``phase`` (``(5,)``, :class:`Spectrum`) a bogie or wheelset mode says which member of its
+    front/rear pair moves: ``"bogie lateral, in phase"``, ``", anti-phase"``, or ``", front"`` /
+    ``", rear"`` when one member holds more than :data:`ONE_SIDED` of that motion's energy. The
+    DOF label is the single entry of :data:`railjax.model.conventions.DOF_LABELS` with the
+    largest share.
     """
     share = np.asarray(share)
     if not np.any(share > 0):
@@ -206,9 +236,21 @@ def label_mode(share: np.ndarray, sway: float | None = None) -> tuple[str, str]:
     body = max(body_sum, key=body_sum.get)
     kind_sum = {k: share[(bodies == body) & (kinds == k)].sum() for k in set(kinds[bodies == body])}
     kind = max(sorted(kind_sum), key=kind_sum.get)
+    label = f"{body} {kind}"
     if body == "carbody" and kind in ("lateral", "roll") and sway is not None and sway != 0:
-        kind = "lower sway" if sway < 0 else "upper sway"
-    return f"{body} {kind}", cv.DOF_LABELS[int(np.argmax(share))]
+        label = f"carbody {'lower sway' if sway < 0 else 'upper sway'}"
+    if phase is not None and (body, kind) in PAIRED_KINDS:
+        label += f", {_pair_member(share, np.asarray(phase), PAIRED_KINDS.index((body, kind)))}"
+    return label, cv.DOF_LABELS[int(np.argmax(share))]
+
+
+def _pair_member(share: np.ndarray, phase: np.ndarray, k: int) -> str:
+    front, rear = (share[list(ix)].sum() for ix in _PAIR_INDICES[k])
+    if front > ONE_SIDED * (front + rear):
+        return "front"
+    if rear > ONE_SIDED * (front + rear):
+        return "rear"
+    return "in phase" if phase[k] > 0 else "anti-phase"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -223,7 +265,7 @@ class ModeSet:
         frequency_hz: (n,) damped natural frequency ``|Im lam| / 2 pi`` [Hz].
         undamped_frequency_hz: (n,) ``|lam| / 2 pi`` [Hz].
         damping_ratio: (n,) ``-Re lam / |lam|`` [1].
-        dominant: (n,) body label, e.g. ``"bogie yaw"`` (see :func:`label_mode`).
+        dominant: (n,) body label, e.g. ``"bogie yaw, anti-phase"`` (see :func:`label_mode`).
         dominant_dof: (n,) the single DOF with the largest kinetic-energy share.
         energy_share: (n, 21) kinetic-energy shares of the 21 DOFs.
         real_eigenvalues: (k,) real eigenvalues [1/s] (overdamped and creep modes), largest first.
@@ -275,11 +317,11 @@ class ModeSet:
         lines = [
             f"speed {self.speed_kmh:g} km/h: {len(self.frequency_hz)} oscillatory modes, "
             f"{len(self.real_eigenvalues)} real, max Re(lam) {self.max_real_part:.4g} 1/s",
-            f"  {'f [Hz]':>9} {'zeta':>8}  {'mode':<24} dominant DOF (energy share)",
+            f"  {'f [Hz]':>9} {'zeta':>8}  {'mode':<27} dominant DOF (energy share)",
         ]
         for r in self.records():
             lines.append(
-                f"  {r['frequency_hz']:9.3f} {r['damping_ratio']:8.4f}  {r['dominant']:<24} "
+                f"  {r['frequency_hz']:9.3f} {r['damping_ratio']:8.4f}  {r['dominant']:<27} "
                 f"{r['dominant_dof']} ({r['share']:.2f})"
             )
         return "\n".join(lines)
@@ -303,7 +345,8 @@ def mode_set(speed_kmh: float, spec: Spectrum) -> ModeSet:
     neutral, real, osc = _classify(lam)
     idx = np.flatnonzero(osc)
     idx = idx[np.argsort(lam.imag[idx], kind="stable")]
-    labels = [label_mode(shares[i], sway[i]) for i in idx]
+    phase = np.asarray(spec.phase)
+    labels = [label_mode(shares[i], sway[i], phase[i]) for i in idx]
     ridx = np.flatnonzero(real)
     ridx = ridx[np.argsort(-lam.real[ridx], kind="stable")]
     active = lam[~neutral]
