@@ -46,7 +46,7 @@ def test_weighting_matches_analog(kind, fs):
     sos = weighting_filter(kind, fs)
     _, h = signal.sosfreqz(sos, worN=CHECK_HZ, fs=fs)
     ha = analog_response(weighting_sections(kind), CHECK_HZ)
-    # The brief's accuracy: magnitude within 1 % from 0.1 to 40 Hz at the save rates.
+    # The accuracy of docs/assessment.md §2: magnitude within 1 % from 0.1 to 40 Hz (save rates).
     np.testing.assert_allclose(np.abs(h), np.abs(ha), rtol=0.01)
 
 
@@ -102,7 +102,7 @@ def test_bilinear_sections_match_scipy(fs):
 
 
 def test_plain_bilinear_wd_loses_the_high_band():
-    # Why 'matched' is the default: the spec's bilinear Wd is good at low f, far off at 40 Hz.
+    # Why 'matched' is the default: the plain bilinear Wd is good at low f, far off at 40 Hz.
     fs = 100.0
     sos = weighting_filter("wd", fs, method="bilinear")
     f = np.array([0.5, 2.0, 5.0, 40.0])
@@ -296,7 +296,7 @@ def test_instability_rms_with_and_without_hunting():
 
 
 def test_prudhomme_limit_of_the_preset(params):
-    # Spec §4: 48.4 kN for the reference car (10 + 2 Q0 / 3 with 2 Q0 the axle load in kN).
+    # docs/assessment.md §4: 48.4 kN for the reference car (10 + 2 Q0 / 3, 2 Q0 the axle load, kN).
     assert abs(float(prudhomme_limit(params)) / 1e3 - 48.4) <= 0.05
 
 

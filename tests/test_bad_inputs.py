@@ -1,4 +1,4 @@
-"""Catalogue of bad inputs (issue 13): refused with the reason, before anything is compiled.
+"""Catalogue of bad inputs: refused with the reason, before anything is compiled.
 
 At the command line every case ends with exactly one ``railjax: error: ...`` line on stderr,
 nothing on stdout, exit status 2, and no output file; through the API with the project's error

@@ -1,4 +1,4 @@
-"""Contact geometry, creepages, flange, normal loads and wheelset forces (spec contact.md)."""
+"""Contact geometry, creepages, flange, normal loads and wheelset forces (docs/contact.md)."""
 
 import dataclasses
 import functools
@@ -69,7 +69,7 @@ def _forces(params, patch, law, options=None, speed=SPEED, **state):
 # Geometry and creepages
 # ---------------------------------------------------------------------------------------------
 def test_linear_geometry(params):
-    # Spec §1: the radii, contact angles and roll are linear in u with slopes +-conicity,
+    # docs/contact.md §1: the radii, contact angles and roll are linear in u with slopes +-conicity,
     # +-eps_gamma/e0 and roll_coeff/e0, and centred values r0, gamma0, 0. Checked through
     # jacfwd (slopes at a displaced point), the second derivative (linearity) and the mirror
     # u -> -u (wheels swap), rather than by re-typing the expressions.
@@ -123,8 +123,8 @@ def _rigid_body_creepages(params, x, speed):
 
 
 def test_creepages_linearise_rigid_body_kinematics(params):
-    # The linear creepages of spec §2 are the first-order expansion of the rigid-body slip of
-    # the contact points about steady rolling: their Jacobian must equal that of the exact
+    # The linear creepages of docs/contact.md §2 are the first-order expansion of the rigid-body
+    # slip of the contact points about steady rolling: their Jacobian must equal that of the exact
     # kinematics, and xi_x, xi_y must be exactly linear.
     o = railjax.ModelOptions()
     c = params.contact
@@ -140,7 +140,7 @@ def test_creepages_linearise_rigid_body_kinematics(params):
     np.testing.assert_allclose(j_code[:4] / scale[:4], j_body[:4] / scale[:4], rtol=0, atol=1e-15)
     np.testing.assert_allclose(j_code[4:, 0], j_body[4:, 0], rtol=1e-15)
     # The spin's yaw-rate slope is 1/V where the kinematics give cos(gamma0)/V: the linear
-    # kinematics take cos(gamma0) = 1 (a 1.2e-3 approximation, the spec's formula).
+    # kinematics take cos(gamma0) = 1 (a 1.2e-3 approximation, docs/contact.md §2).
     np.testing.assert_allclose(j_code[4:, 4] * np.cos(float(c.gamma0)), j_body[4:, 4], rtol=1e-15)
     np.testing.assert_allclose(j_code[4:, [1, 2, 3, 5]], 0.0, atol=0)
     # Measured 1.1e-19 (the kinematics' spin_w slope cancels to round-off of ~0.1 1/m terms).
@@ -164,8 +164,8 @@ def test_creepages_linearise_rigid_body_kinematics(params):
     # Measured 0; 1e-18 is 1e-15 of the two cancelling terms (~1e-3).
     np.testing.assert_allclose(xi_x, 0.0, atol=1e-18)
     np.testing.assert_allclose(xi_y, 0.0, atol=1e-18)
-    # Optional division of xi_y by cos(gamma) (spec §2): larger on the wheel with the steeper
-    # contact angle, by 1/cos(gamma).
+    # Optional division of xi_y by cos(gamma) (docs/contact.md §2): larger on the wheel with the
+    # steeper contact angle, by 1/cos(gamma).
     g = contact_geometry(params, 1e-3)
     _, xi_y, _ = creepages(params, 1e-3, 0.02, 0.03, 2e-3, 0.05, 0.4, SPEED, o)
     over_cos = railjax.ModelOptions(lateral_creep_over_cos=True)
@@ -256,7 +256,7 @@ def test_yawed_wheelset_is_pushed_where_it_points(params, patch):
     transfer = beta * float(f23_0) * np.sin(g0) / (r0 * float(n0))
     # Exact at the fixed point for the linear law (f23 ~ N): measured 1.9e-16.
     np.testing.assert_allclose(sum_ty, yaw * f22.sum(-1) / (1 + transfer), rtol=2e-15)
-    # That is 2.6 % here: the load transfer matters (spec §3) but stays small.
+    # That is 2.6 % here: the load transfer matters (docs/contact.md §3) but stays small.
     assert 0.02 < transfer < 0.03  # measured 0.0256
 
 
@@ -371,7 +371,7 @@ def test_centred_wheelset_static_loads(params, patch, law):
 
 @pytest.mark.parametrize("law", LAWS, ids=LAW_IDS)
 def test_lateral_force_amplification_kappa(params, patch, law):
-    # Spec §3: with gamma1 = gamma2 = gamma0 the load transfer gives sum Y = kappa sum Ty,
+    # docs/contact.md §3: with gamma1 = gamma2 = gamma0, load transfer gives sum Y = kappa sum Ty,
     # kappa = e0 / (e0 cos g0 - r0 sin g0) (1.033 here; N = Q0 would be 3 % off).
     p = railjax.with_values(params, eps_gamma=0.0)
     c = p.contact
@@ -404,7 +404,7 @@ def test_normal_load_solve_converges(params, patch, law):
     for passes in (1, 2, 12):
         o = railjax.ModelOptions(normal_load_passes=passes)
         f = _forces(params, patch, law, options=o, **state)
-        # Vertical and roll balances (spec §3) with the returned forces, exact by construction:
+        # Vertical and roll balances (docs/contact.md §3) with the returned forces, exact by design:
         # measured 2.5e-16 (vertical) and 1.7e-11 N m = 3.9e-16 e0 Q0 (roll), round-off.
         np.testing.assert_allclose(f.Q.sum(-1), 2 * q0, rtol=3e-15)
         roll = (

@@ -1,4 +1,4 @@
-"""Hertz ellipse, Kalker coefficients and the creep laws (spec contact.md §4)."""
+"""Hertz ellipse, Kalker coefficients and the creep laws (docs/contact.md §4)."""
 
 import jax
 import jax.numpy as jnp
@@ -27,10 +27,10 @@ from railjax.model.creep import (
 # Hertz
 # ---------------------------------------------------------------------------------------------
 def test_hertz_worked_figure(params):
-    # Spec §4: coned wheel on the 0.30 m rail crown, N = Q0, E = 2.1e11, nu = 0.3.
+    # docs/contact.md §4: coned wheel on the 0.30 m rail crown, N = Q0, E = 2.1e11, nu = 0.3.
     p = railjax.with_values(params, wheel_transverse_radius=1e9)
     patch = jax.jit(contact_patch)(p)
-    # The spec prints 57.6 kN: half its last digit (measured 34 N off).
+    # docs/contact.md §4 prints 57.6 kN: half its last digit (measured 34 N off).
     assert float(patch.q0) == pytest.approx(57.6e3, abs=50.0)
     f11, f22, _ = creep_coefficients(patch, patch.q0)
     # Printed to two digits, so the bound is half the last digit (for b that is 1.1 %: the old
@@ -41,7 +41,7 @@ def test_hertz_worked_figure(params):
     assert float(f22) == pytest.approx(8.8e6, abs=0.05e6)
 
 
-# Spec §4 table (theta [deg], m, n) except n(10 deg), see below.
+# docs/contact.md §4 table (theta [deg], m, n) except n(10 deg), see below.
 _SPEC_MN = [
     (10.0, 6.612, None),
     (20.0, 3.8, 0.41),
@@ -219,7 +219,7 @@ def _both(patch, params, n, xx, xy, sp, speed=30.0, law=None):
     return np.array(tp), np.array(tk)
 
 
-# Pure creepages (spec §4 step 6) with the tolerance on |T_polach - T_kalker| / |T_kalker|:
+# Pure creepages (docs/contact.md §4 step 6), tolerance on |T_polach - T_kalker| / |T_kalker|:
 # 10x the measured departure from linearity, (2/3) eps^2 for the translational cases (1.5e-5,
 # 5.8e-5, 1.1e-5, 4.2e-5: quadratic in the creepage) and 9.3e-7 for pure spin.
 @pytest.mark.parametrize(
@@ -332,11 +332,11 @@ def test_finite_values_and_gradients_at_zero_creepage(params, patch, law):
     assert np.all(np.isfinite(jac)) and np.all(np.isfinite(jac_rev))
     np.testing.assert_allclose(jac, jac_rev, rtol=2e-15)  # measured 1.8e-16: round-off
     f11, f22, f23 = creep_coefficients(patch, patch.q0)
-    # Spin slope is Kalker's (spec §4 step 6). Measured 0 for both laws: a few ulp allowed.
+    # Spin slope is Kalker's (docs/contact.md §4 step 6). Measured 0 for both laws: a few ulp.
     assert float(jac[1, 2]) == pytest.approx(-float(f23), rel=1e-15)
     # Linear Kalker: the law itself. Polach: at exactly zero the creepage direction, hence
     # C_jj, is undefined; the law's JVP takes the one-sided limit along each creepage (C_jj =
-    # c11 along xi_x, c22 along xi_y), which is Kalker's slope (spec §4 step 6), not the
+    # c11 along xi_x, c22 along xi_y), which is Kalker's slope (docs/contact.md §4 step 6), not the
     # isotropic mean of c11, c22 the safe norm gives the value. Measured 0 for both (Polach:
     # F / xi_C at xi_C = eta, where the saturation's eps^2 is ~1e-30).
     np.testing.assert_allclose(jac[0, 0], -f11, rtol=1e-15)

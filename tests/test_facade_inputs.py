@@ -1,4 +1,4 @@
-"""Wrong kinds of input at the front door (issue 20), tried as a new user would.
+"""Wrong kinds of input at the front door, tried as a new user would.
 
 Each public function of ``railjax`` refuses a list where one value goes, a batch where one item
 goes, ``"200"`` for 200, ``True`` for 1, NaN, a dict where parameters go... with one line naming

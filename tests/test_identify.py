@@ -34,8 +34,8 @@ def at_start(problem):
     return problem.evaluate(problem.tunable.z0(), jacobian=True)
 
 
-# The paper's Table 2 as the spec prints it (reference-results.md): {(speed, stat): (centre, front,
-# rear)} [m/s^2], typed from the spec, not from railjax.studies.identify.
+# The paper's Table 2 as docs/validation.md §2 prints it: {(speed, stat): (centre, front, rear)}
+# [m/s^2], typed from that page, not from railjax.studies.identify.
 SPEC_TABLE2 = {
     (100, "max"): (0.29, 0.28, 0.38),
     (100, "rms"): (0.08, 0.10, 0.12),
@@ -46,7 +46,7 @@ POINTS = ("centre", "front", "rear")
 
 
 def _spec_cells():
-    """(12,) the spec's Table 2 in OBSERVABLES order (looked up by name)."""
+    """(12,) the paper's Table 2 in OBSERVABLES order (looked up by name)."""
     out = np.full(identification_mod.N_TABLE, np.nan)
     for (v, q), row in SPEC_TABLE2.items():
         for p, value in zip(POINTS, row, strict=True):
@@ -76,7 +76,7 @@ def test_residual_vector_and_weights(problem, at_start):
     # The weights are the seeds' spread of log(cell) at the start.
     np.testing.assert_allclose(problem.log_sd, aux["log_spread"], rtol=1e-12)
     assert np.all(np.asarray(problem.log_sd) > 0)
-    # Default targets: the spec's Table 2 cell by cell and its 3.6 Hz line.
+    # Default targets: the paper's Table 2 cell by cell and its 3.6 Hz line.
     np.testing.assert_array_equal(identification_mod.paper_cells(), _spec_cells())
     expect = np.log(aux["median"] / _spec_cells()) / np.asarray(problem.log_sd)
     np.testing.assert_allclose(r[: identification_mod.N_TABLE], expect, rtol=1e-12)

@@ -1,4 +1,4 @@
-"""Signals and kills of ``railjax simulate --out``, end to end in subprocesses (issue 13).
+"""Signals and kills of ``railjax simulate --out``, end to end in subprocesses.
 
 * 20 runs get SIGINT or SIGTERM at random moments (seeded): while JAX is imported, while the
   chunk program is traced and compiled, between checkpointed chunks, while the netCDF file is

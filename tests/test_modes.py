@@ -115,7 +115,7 @@ def test_klingel_wavelength_of_free_wheelset(ref, roll_coeff):
     speed_kmh = 18.0  # low speed: inertia and gyroscopic terms small against the creep forces
     ms = modes_mod.modes(p, speed_kmh)
     wavelength = kmh_to_ms(speed_kmh) / _kinematic_frequency(ms)
-    # Spec contact.md §1: 1 %; the finite creep coefficients leave about 0.01 % here.
+    # docs/contact.md §1, to 1 %; the finite creep coefficients leave about 0.01 % here.
     assert wavelength == pytest.approx(want, rel=1e-2)
     if roll_coeff:
         # The roll-rate term makes the wave 5.9 % longer: the test tells it from Klingel's L_w.
@@ -138,7 +138,7 @@ def test_kinematic_wavelength_of_rigid_bogie(ref):
     f22_over_f11 = float(patch.c22 / patch.c11)
     l_w = 2 * math.pi * math.sqrt(r0 * e0 / lam)
     # Quasi-static rigid bogie: lateral creep vanishes, yaw balance f11 e0 (e0 dyaw/V + lam y/r0)
-    # + f22 a_b^2 dyaw/V = 0, so L_t = L_w sqrt(1 + (f22/f11) (a_b/e0)^2); the spec's
+    # + f22 a_b^2 dyaw/V = 0, so L_t = L_w sqrt(1 + (f22/f11) (a_b/e0)^2); the textbook
     # L_w sqrt(1 + (a_b/e0)^2) is the f11 = f22 case.
     want = l_w * math.sqrt(1 + f22_over_f11 * (a_b / e0) ** 2)
     speed_kmh = 18.0

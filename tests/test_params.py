@@ -53,7 +53,7 @@ def test_preset_per_element_values_reproduce_table1_totals():
 def test_static_wheel_load():
     p = load_preset()
     q0 = float(static_wheel_load(p))
-    # Spec model.md §6: about 57.6 kN, printed to 3 digits (measured 33.8 N off).
+    # docs/model.md §6: about 57.6 kN, printed to 3 digits (measured 33.8 N off).
     assert q0 == pytest.approx(57.6e3, abs=50.0)
     # Load path: each wheelset's weight rests on its own two wheels, each bogie's on four, the
     # carbody's on all eight, so dQ0/dm = g/2, g/4, g/8; Q0 has no other term (Euler: a

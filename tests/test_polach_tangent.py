@@ -1,12 +1,12 @@
 """Tangent of the Polach law at zero translational creepage, and the Polach linearisation.
 
-Polach's ``C_jj = sqrt((c11 xi_x/xi)^2 + (c22 xi_y/xi)^2)`` (spec `contact.md` §4 step 2)
+Polach's ``C_jj = sqrt((c11 xi_x/xi)^2 + (c22 xi_y/xi)^2)`` (docs/contact.md §4 step 2)
 depends on the direction of ``(xi_x, xi_y)`` only, so it has no limit at ``xi = 0``. The
 centred wheelset sits exactly there, with the cone's static spin ``psi = -+ sin(gamma0) / r0``
-keeping ``xi_C = |psi a| > 0`` (spec §4 step 7). The law's JVP must give each creep slope the
-one-sided limit along its own creepage (``c11`` along ``xi_x``, ``c22`` along ``xi_y``), not the
-isotropic mean the safe norm gives the value; these tests hold it to difference quotients of
-the law and to central differences of the whole vector field.
+keeping ``xi_C = |psi a| > 0`` (docs/contact.md §4 step 7). The law's JVP must give each creep slope
+the one-sided limit along its own creepage (``c11`` along ``xi_x``, ``c22`` along ``xi_y``), not the
+isotropic mean the safe norm gives the value; these tests hold it to difference quotients of the law
+and to central differences of the whole vector field.
 """
 
 from __future__ import annotations
@@ -64,9 +64,9 @@ def test_centred_tangent_is_the_one_sided_directional_limit(params, patch, spin_
             assert q[k] == pytest.approx(jac[k, k], rel=1e-5)
             assert abs(q[1 - k]) < 1e-5 * abs(jac[k, k])
         assert jac[1 - k, k] == 0.0
-    # The slopes are Kalker's reduced by the saturation at xi_C = |psi a| (spec §4 step 7), by
-    # the same few per cent in both directions (measured 0.9626, 0.9635); the isotropic mean
-    # of c11, c22 would give 0.928 and 1.091 on this patch (a/b = 0.64).
+    # The slopes are Kalker's reduced by the saturation at xi_C = |psi a| (docs/contact.md §4
+    # step 7), by the same few per cent in both directions (measured 0.9626, 0.9635); the
+    # isotropic mean of c11, c22 would give 0.928 and 1.091 on this patch (a/b = 0.64).
     f11, f22, _ = creep_coefficients(patch, patch.q0)
     ratio_x, ratio_y = jac[0, 0] / -float(f11), jac[1, 1] / -float(f22)
     assert 0.95 < ratio_x < 0.98 and 0.95 < ratio_y < 0.98
@@ -74,8 +74,8 @@ def test_centred_tangent_is_the_one_sided_directional_limit(params, patch, spin_
 
 
 def test_zero_spin_tangent_is_kalker(params, patch):
-    # Spec §4 step 6: at zero creepage the slopes are -f11, -f22 and -f23 for spin, from every
-    # side. Measured: equal (0 and a few ulp).
+    # docs/contact.md §4 step 6: at zero creepage the slopes are -f11, -f22 and -f23 for spin, from
+    # every side. Measured: equal (0 and a few ulp).
     f = _law(params, patch, 0.0)
     jac = np.asarray(jax.jit(jax.jacfwd(f))(jnp.zeros(3)))
     f11, f22, f23 = (float(c) for c in creep_coefficients(patch, patch.q0))

@@ -139,7 +139,7 @@ def test_matrices_differentiable_in_dampers(params):
 
     g = jax.grad(trace_c)(params.dampers)
     # d trace(C)/d c_yc = sum of squared lever arms of the two lateral dampers (hand-derived from
-    # the deflection of spec model.md §4). Measured 0, a few ulp allowed.
+    # the deflection of docs/model.md §4). Measured 0, a few ulp allowed.
     gm = params.geometry
     expected = 2 * (1 + float(gm.h_c) ** 2 + float(gm.a_c) ** 2 + 1 + float(gm.h_b2) ** 2)
     assert float(g.c_yc) == pytest.approx(expected, rel=1e-15)

@@ -1,5 +1,5 @@
-"""Tests of railjax.model.track: spectrum, quality table, synthesis, evaluation, I/O (spec
-track.md)."""
+"""Tests of railjax.model.track: spectrum, quality table, synthesis, evaluation, I/O
+(docs/track.md)."""
 
 import math
 
@@ -77,9 +77,9 @@ def test_band_variance_closed_form_matches_quadrature_and_spec():
             )
             # quad is accurate to ~1e-12 relative on this smooth integrand.
             assert float(band_variance(A, lo, hi)) == pytest.approx(num, rel=1e-9)
-    # The spec prints 2.4028 A (5 significant digits).
+    # docs/track.md §1 prints 2.4028 A (5 significant digits).
     assert float(band_variance(1.0, 3.0, 25.0)) == pytest.approx(2.4028, abs=5e-5)
-    # Spec §1: sigma_D1 about 0.71 mm (low) and 1.21 mm (high), printed to 2 decimals of a mm.
+    # docs/track.md §1: sigma_D1 about 0.71 mm (low) and 1.21 mm (high), printed to 0.01 mm.
     assert math.sqrt(float(band_variance(A_LOW, 3, 25))) * 1e3 == pytest.approx(0.71, abs=5e-3)
     assert math.sqrt(float(band_variance(A_HIGH, 3, 25))) * 1e3 == pytest.approx(1.21, abs=5e-3)
 
@@ -96,7 +96,7 @@ def test_psd_converters_round_trip_and_factors():
     np.testing.assert_allclose(psd_mm2_per_cycle_to_si(psd_si_to_mm2_per_cycle(s)), s, rtol=1e-15)
     np.testing.assert_allclose(two_sided_to_one_sided(one_sided_to_two_sided(s)), s, rtol=1e-15)
     np.testing.assert_allclose(cycles_to_omega(omega_to_cycles(w)), w, rtol=1e-15)
-    # Spec §1 factor m^2/(rad/m) -> mm^2/(cycle/m): 2 pi 1e6 (exact constant).
+    # docs/track.md §1 factor m^2/(rad/m) -> mm^2/(cycle/m): 2 pi 1e6 (exact constant).
     assert psd_si_to_mm2_per_cycle(1.0) == pytest.approx(2 * math.pi * 1e6, rel=1e-15)
     # Conventions preserve variance: int S_omega d omega == int S_f df == int two-sided over R.
     lo, hi = 2 * math.pi / 25, 2 * math.pi / 3
@@ -200,8 +200,8 @@ def test_mean_near_zero(batch64):
 @pytest.mark.parametrize("gaussian", [False, True])
 def test_d1_sigma_equals_level(gaussian, batch64):
     s = np.asarray(band_sigma(batch64[gaussian].stationary_values(), DX))
-    # Exact by construction (scaling uses the same band-pass): only rounding remains, far
-    # inside the 0.5 % the spec's check asks for.
+    # Exact by construction (scaling uses the same band-pass): only rounding remains, as
+    # docs/track.md §5 says.
     np.testing.assert_allclose(s, SIGMA, rtol=1e-9)
 
 
@@ -230,7 +230,7 @@ def test_averaged_welch_matches_target_within_1db(gaussian, batch64):
     target = np.asarray(ore_b176_psd(w, level))
     band = (w >= 2 * math.pi / 25) & (w <= 2 * math.pi / 3)
     err_db = 10 * np.log10(p[band] / target[band])
-    # Spec §5 band: +-1 dB over D1 (measured about +-0.5 dB with 64 x 2 km).
+    # docs/track.md §5 band: +-1 dB over D1 (measured about +-0.5 dB with 64 x 2 km).
     assert np.all(np.abs(err_db) < 1.0), (err_db.min(), err_db.max())
 
 

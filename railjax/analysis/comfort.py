@@ -1,14 +1,14 @@
 """EN 12299 ride comfort and Sperling's ride index of a stored acceleration series.
 
-Post-processing of the saved series of :func:`railjax.solve.integrate.integrate` (spec
-`assessment.md` §2-§4). Filter *design* happens once on the host (numpy/scipy, static: it depends
-on the sampling rate only); everything that runs on a series is pure JAX (``jit``, ``vmap``,
+Post-processing of the saved series of :func:`railjax.solve.integrate.integrate`
+(docs/assessment.md §2-§4). Filter *design* happens once on the host (numpy/scipy, static: it
+depends on the sampling rate only); everything that runs on a series is pure JAX (``jit``, ``vmap``,
 ``grad``), except the Welch-based Sperling index and the host convenience :func:`assess_series`.
 
-Frequency weightings (EN 12299, spec §2). :func:`wd_sections` / :func:`wb_sections` give the
-analog sections, :func:`analog_response` their product. :func:`weighting_filter` discretises at
-``fs``. The spec asks for the bilinear transform, available as ``method="bilinear"`` (each
-section pre-warped at its own characteristic frequency, so its corner maps exactly; the
+Frequency weightings (EN 12299, docs/assessment.md §2). :func:`wd_sections` / :func:`wb_sections`
+give the analog sections, :func:`analog_response` their product. :func:`weighting_filter`
+discretises at ``fs``. The classical bilinear transform is available as ``method="bilinear"``
+(each section pre-warped at its own characteristic frequency, so its corner maps exactly; the
 band-limiting low-pass dropped when ``f2 >= 0.9 fs/2``, where it cannot be placed). The bilinear
 transform maps ``s = inf`` to Nyquist, so the a-v transition (one zero, two poles: a ``1/f`` roll-
 off) loses magnitude as ``f`` nears Nyquist: at ``fs = 100`` Hz it is 2 % low at 8 Hz and 59 % low
@@ -22,10 +22,11 @@ The 100 Hz low-pass is thereby kept as a magnitude (its 1.3 % droop at 40 Hz) at
 Magnitude error < 1 % (at most 0.7 %) from 0.1 Hz to ``0.4 fs`` for ``fs >= 100`` Hz (tested);
 the phase is not matched (rms quantities depend on the magnitude only).
 
-Ride comfort (spec §2): :func:`continuous_comfort` ``C_Cy(t)``, the trailing 5 s rms of the
-Wd-weighted lateral acceleration [m/s^2]; :func:`nmv_lateral` the simplified mean comfort
-``N_MV = 6 a_YP95`` (lateral term only: this model has no vertical or longitudinal motion, so
-``a_XP95 = a_ZP95 = 0``). Sperling (spec §3): :func:`sperling_wz` from a one-sided PSD.
+Ride comfort (docs/assessment.md §2): :func:`continuous_comfort` ``C_Cy(t)``, the trailing 5 s
+rms of the Wd-weighted lateral acceleration [m/s^2]; :func:`nmv_lateral` the simplified mean
+comfort ``N_MV = 6 a_YP95`` (lateral term only: this model has no vertical or longitudinal
+motion, so ``a_XP95 = a_ZP95 = 0``). Sperling (docs/assessment.md §3): :func:`sperling_wz` from a
+one-sided PSD.
 
 References:
     EN 12299:2009, Railway applications - Ride comfort for passengers - Measurement and
@@ -60,11 +61,11 @@ from scipy import signal
 from railjax.analysis.spectra import welch_psd
 from railjax.analysis.stats import percentile
 
-# --- constants (spec `assessment.md` §2-§4) ------------------------------------------------------
+# --- constants (docs/assessment.md §2-§4) -------------------------------------------------------
 
 WD_PARAMETERS = {"f1": 0.4, "q1": 1 / math.sqrt(2), "f2": 100.0, "f3": 2.0, "f4": 2.0, "q4": 0.63}
-"""EN 12299 Wd (lateral, longitudinal) [Hz, 1] (spec §2): band limits f1, f2 (both Q1), a-v
-transition f3, f4, Q4."""
+"""EN 12299 Wd (lateral, longitudinal) [Hz, 1] (docs/assessment.md §2): band limits f1, f2 (both
+Q1), a-v transition f3, f4, Q4."""
 WB_PARAMETERS = {
     "f1": 0.4,
     "q1": 1 / math.sqrt(2),
@@ -78,14 +79,16 @@ WB_PARAMETERS = {
     "q6": 0.8,
     "k": 0.4,
 }
-"""EN 12299 Wb (vertical) [Hz, 1] (spec §2): Wd's band limits, f3 = f4 = 16 Hz, an upward step."""
+"""EN 12299 Wb (vertical) [Hz, 1] (docs/assessment.md §2): Wd's band limits, f3 = f4 = 16 Hz, an
+upward step."""
 
 COMFORT_WINDOW_S = 5.0
-"""Window of the continuous comfort and block length of the N_MV rms values [s] (spec §2)."""
+"""Window of the continuous comfort and block length of the N_MV rms values [s]
+(docs/assessment.md §2)."""
 NMV_FACTOR = 6.0
-"""N_MV = 6 sqrt(a_XP95^2 + a_YP95^2 + a_ZP95^2) (spec §2)."""
+"""N_MV = 6 sqrt(a_XP95^2 + a_YP95^2 + a_ZP95^2) (docs/assessment.md §2)."""
 NMV_PERCENTILE = 95.0
-"""Percentile of the 5 s rms values in N_MV [%] (spec §2)."""
+"""Percentile of the 5 s rms values in N_MV [%] (docs/assessment.md §2)."""
 NMV_SCALE = (
     (1.5, "very comfortable"),
     (2.5, "comfortable"),
@@ -93,16 +96,17 @@ NMV_SCALE = (
     (4.5, "uncomfortable"),
     (math.inf, "very uncomfortable"),
 )
-"""EN 12299 mean-comfort scale (spec §2): ``(upper bound [1], class)``, N_MV below the bound."""
+"""EN 12299 mean-comfort scale (docs/assessment.md §2): ``(upper bound [1], class)``, N_MV below
+the bound."""
 SPERLING_EXPONENT = 0.15
-"""Wz = [integral (100 B)^2 G df]^0.15 (spec §3); 0.15 ~ 1/6.67."""
+"""Wz = [integral (100 B)^2 G df]^0.15 (docs/assessment.md §3); 0.15 ~ 1/6.67."""
 SPERLING_LATERAL_FACTOR = 1.25
-"""B_lateral(f) = 1.25 B_vertical(f) (spec §3)."""
+"""B_lateral(f) = 1.25 B_vertical(f) (docs/assessment.md §3)."""
 
 _TWO_PI = 2.0 * math.pi
 
 
-# --- EN 12299 analog weightings (spec §2) --------------------------------------------------------
+# --- EN 12299 analog weightings (docs/assessment.md §2) -------------------------------------------
 
 
 class AnalogSection(NamedTuple):
@@ -149,7 +153,7 @@ def _upward_step(f5, q5, f6, q6, k) -> AnalogSection:
 
 
 def wd_sections() -> tuple[AnalogSection, ...]:
-    """EN 12299 Wd (lateral/longitudinal) as analog sections (spec `assessment.md` §2).
+    """EN 12299 Wd (lateral/longitudinal) as analog sections (docs/assessment.md §2).
 
     High-pass ``s^2 / (s^2 + w1 s / Q1 + w1^2)``, low-pass ``w2^2 / (s^2 + w2 s / Q1 + w2^2)``,
     a-v transition ``(1 + s / w3) / (1 + s / (Q4 w4) + s^2 / w4^2)`` with ``w = 2 pi f`` and the
@@ -165,12 +169,12 @@ def wd_sections() -> tuple[AnalogSection, ...]:
 
 
 def wb_sections() -> tuple[AnalogSection, ...]:
-    """EN 12299 Wb (vertical) as analog sections (spec `assessment.md` §2).
+    """EN 12299 Wb (vertical) as analog sections (docs/assessment.md §2).
 
     Wd's band limits, the a-v transition at f3 = f4 = 16 Hz (Q4 = 0.63) and the upward step
     ``K (w6/w5)^2 (s^2 + w5 s / Q5 + w5^2) / (s^2 + w6 s / Q6 + w6^2)``, f5 = 2.5 Hz, Q5 = 0.8,
     f6 = 4 Hz, Q6 = 0.8, K = 0.4: ``|Wb| -> 0.4`` at low and ``-> 1.024`` at high frequency (the
-    ISO 8041 Wb gain), as the spec's values with ISO 2631-4's step. The step's characteristic
+    ISO 8041 Wb gain), EN 12299's values with ISO 2631-4's step. The step's characteristic
     (pre-warping) frequency is ``sqrt(f5 f6)``. Not used by the lateral assessment; provided for a
     vertical model.
     """
@@ -298,7 +302,7 @@ def weighting_filter(kind: str, fs: float, method: str = "matched") -> np.ndarra
         method: ``"matched"`` (default): high-pass and upward step by the pre-warped bilinear
             transform, a-v transition x band-limiting low-pass by :func:`pole_matched_sections`;
             magnitude within 1 % of :func:`analog_response` from 0.1 Hz to ``0.4 fs``.
-            ``"bilinear"``: every section by :func:`bilinear_section` (the spec's method; the
+            ``"bilinear"``: every section by :func:`bilinear_section` (the classical method; the
             low-pass dropped when ``f2 >= 0.9 fs/2``); accurate to 1 % only up to about
             ``0.06 fs`` for Wd (the a-v transition's roll-off is warped towards Nyquist).
 
@@ -343,7 +347,7 @@ def apply_weighting(sos, x, axis: int = -1) -> jax.Array:
     return jnp.moveaxis(y, 0, axis)
 
 
-# --- EN 12299 comfort (spec §2) ------------------------------------------------------------------
+# --- EN 12299 comfort (docs/assessment.md §2) -----------------------------------------------------
 
 
 def _samples(duration_s: float, fs: float, what: str) -> int:
@@ -354,7 +358,9 @@ def _samples(duration_s: float, fs: float, what: str) -> int:
 
 
 def continuous_comfort(a_weighted, fs: float, window_s: float = COMFORT_WINDOW_S, axis: int = -1):
-    """Continuous comfort ``C_C(t)``: trailing running rms of a weighted acceleration (spec §2).
+    """Continuous comfort ``C_C(t)``: trailing running rms of a weighted acceleration.
+
+    See docs/assessment.md §2.
 
     ``C_C(t_k) = sqrt(mean of a_w^2 over the last round(window_s fs) samples)`` [m/s^2], from
     cumulative sums. The first ``N - 1`` samples average over the samples so far (a growing
@@ -411,7 +417,7 @@ def nmv_lateral(
     smooth: bool = False,
     axis: int = -1,
 ) -> jax.Array:
-    """Simplified mean comfort from the lateral term only: ``N_MV = 6 a_YP95`` [1] (spec §2).
+    """Simplified mean comfort, lateral term only: ``N_MV = 6 a_YP95`` [1] (docs/assessment.md §2).
 
     EN 12299's simplified method is ``N_MV = 6 sqrt(a_XP95^2 + a_YP95^2 + a_ZP95^2)``; this model is
     lateral only, so the longitudinal and vertical terms ``a_XP95``, ``a_ZP95`` are **zero** and
@@ -436,11 +442,11 @@ def nmv_lateral(
     return NMV_FACTOR * percentile(blocks, NMV_PERCENTILE, smooth=smooth)
 
 
-# --- Sperling ride index (spec §3) ---------------------------------------------------------------
+# --- Sperling ride index (docs/assessment.md §3) --------------------------------------------------
 
 
 def sperling_weighting(f_hz, lateral: bool = True):
-    """Sperling's weighting ``B(f)`` [1] (spec `assessment.md` §3), x1.25 when ``lateral``.
+    """Sperling's weighting ``B(f)`` [1] (docs/assessment.md §3), x1.25 when ``lateral``.
 
     For vertical vibration, ``f`` [Hz]:
     ``B(f) = 0.588 sqrt((1.911 f^2 + (0.25 f^2)^2) / D(f))``,
@@ -454,7 +460,7 @@ def sperling_weighting(f_hz, lateral: bool = True):
 
 
 def sperling_wz(f_hz, psd, *, lateral: bool = True, band_hz: tuple[float, float] | None = None):
-    """Sperling ride index from a one-sided acceleration PSD (spec §3).
+    """Sperling ride index from a one-sided acceleration PSD (docs/assessment.md §3).
 
     ``Wz = [sum_k (100 B(f_k))^2 G(f_k) df]^0.15``: ``G`` the **one-sided** PSD in
     (m/s^2)^2/Hz (integral over ``0..fs/2`` = variance; a two-sided ``S`` on ``-fs/2..fs/2``

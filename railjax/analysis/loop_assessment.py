@@ -1,4 +1,4 @@
-"""The assessment by the standards inside the time loop, at constant memory (spec `assessment.md`).
+"""The assessment by the standards inside the time loop, at constant memory (docs/assessment.md).
 
 :mod:`railjax.analysis.series_assessment` evaluates EN 12299 comfort, Sperling's Wz and the EN 14363
 quantities on
@@ -16,9 +16,9 @@ computation from the traced speed: no host design per speed, and a new speed nev
 
 What is carried, per member (the sizes are fixed by the plan, never by the record length):
 
-* **Wd filter** (EN 12299, spec §2): 3 second-order sections x 3 points, 2 states each. The
-  band-limiting 100 Hz low-pass is replaced by unity where it cannot be placed (``f2 >= 0.45
-  fs``: only for user steps much coarser than the default).
+* **Wd filter** (EN 12299, docs/assessment.md §2): 3 second-order sections x 3 points, 2 states
+  each. The band-limiting 100 Hz low-pass is replaced by unity where it cannot be placed (``f2 >=
+  0.45 fs``: only for user steps much coarser than the default).
 * **C_Cy** (5 s running rms): sums of squares over sub-blocks of :data:`CC_HOP_S` (0.25 s) in a
   ring of 20; the 5 s rms is evaluated at each sub-block boundary, so ``cc_y_max`` is the max of
   C_Cy sampled every 0.25 s (the continuous maximum can exceed it by the change of a 5 s rms over
@@ -27,14 +27,14 @@ What is carried, per member (the sizes are fixed by the plan, never by the recor
   :attr:`RunPlan.n_comfort_blocks` entries, sized at plan time from the lowest speed of the run.
   This is the one quantity that needs a (small) stored record: a percentile needs all its values,
   one number per 5 s and point (72 numbers per point for 10 km at 100 km/h), never the series.
-* **Sperling Wz** (spec §3) in the time domain: ``B(f)`` (x1.25 lateral) is the magnitude of a
-  rational transfer function of third order (see :func:`sperling_sections`), so by Parseval
-  ``integral (100 B)^2 G df = 10^4 mean((B * a)^2)`` for the one-sided PSD ``G``: a running mean
-  square of the B-filtered acceleration. It equals the Welch form of
+* **Sperling Wz** (docs/assessment.md §3) in the time domain: ``B(f)`` (x1.25 lateral) is the
+  magnitude of a rational transfer function of third order (see :func:`sperling_sections`), so by
+  Parseval ``integral (100 B)^2 G df = 10^4 mean((B * a)^2)`` for the one-sided PSD ``G``: a running
+  mean square of the B-filtered acceleration. It equals the Welch form of
   :func:`railjax.analysis.series_assessment. sperling_wz_welch` up to the Welch estimate's leakage
   and variance (tested to 2 %).
-* **sum Y_2m, (Y/Q)_2m** (EN 14363, spec §4): a ring of the last ``2 m / step_m + 1`` samples of
-  the 4 guiding forces and 8 quotients, the trapezoidal 2 m mean
+* **sum Y_2m, (Y/Q)_2m** (EN 14363, docs/assessment.md §4): a ring of the last
+  ``2 m / step_m + 1`` samples of the 4 guiding forces and 8 quotients, the trapezoidal 2 m mean
   (:func:`railjax.analysis.series_assessment. sliding_kernel`) every step, its max: exact, as on a
   stored series at the step spacing.
 * **Instability rms**: sum Y band-passed by a fourth-order Butterworth ``f_h +- 2`` Hz (designed
@@ -162,7 +162,7 @@ def wd_sos(fs) -> jax.Array:
 def sperling_sections() -> tuple[tuple[tuple, tuple, float], ...]:
     """Sperling's lateral weighting ``1.25 B(f)`` as analog sections ``(b, a, f_warp_hz)``.
 
-    With ``p = s / (2 pi)`` (so that ``p = j f``), spec §3's
+    With ``p = s / (2 pi)`` (so that ``p = j f``), docs/assessment.md §3's
     ``B(f)^2 = 0.588^2 (1.911 f^2 + (0.25 f^2)^2) / ((1 - 0.277 f^2)^2 + (1.563 f - 0.0368 f^3)^2)``
     is ``|B(jf)|^2`` of ``B(p) = 0.588 p (sqrt(1.911) + 0.25 p) / (1 + 1.563 p + 0.277 p^2 +
     0.0368 p^3)``: stable (Routh: 0.277 * 1.563 > 0.0368) and minimum phase. The cubic splits

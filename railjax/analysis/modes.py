@@ -8,10 +8,10 @@ the modes describe exactly the model that is simulated.
 Creep law. The default is linear Kalker (``ModelOptions(creep_law="kalker")``), whose tangent at
 zero creepage is the classical linear wheel/rail model. The Polach law is *not* linear at the
 centred point: the cone's spin ``psi = -+ sin(gamma0) / r0`` gives a spin-corrected creepage
-``xi_yC = psi * a != 0`` at ``xi_y = 0`` (spec `contact.md` §4.7), so its tangent has a reduced
+``xi_yC = psi * a != 0`` at ``xi_y = 0`` (docs/contact.md §4 step 7), so its tangent has a reduced
 creep slope. Passing ``creep_law="polach"`` is allowed and gives that tangent, which is a different
 (less standard) linear model; say so when you report it. The centred point has ``xi_x = xi_y = 0``
-exactly, where Polach's ``C_jj`` (spec §4 step 2) has no limit: the law's custom JVP
+exactly, where Polach's ``C_jj`` (docs/contact.md §4 step 2) has no limit: the law's custom JVP
 (:class:`railjax.model.creep.Polach`) gives each creep slope its one-sided directional limit
 (``c11`` longitudinal, ``c22`` lateral), so ``A`` equals the central differences of the vector
 field. (With the mean ``C_jj`` of the safe norm for both slopes, the Polach hunting mode of the

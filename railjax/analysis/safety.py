@@ -1,6 +1,6 @@
 """EN 14363 running safety and the instability criterion of stored force series.
 
-Spec `assessment.md` §4: :func:`sliding_mean_distance` (trailing means **in distance**, so the
+docs/assessment.md §4: :func:`sliding_mean_distance` (trailing means **in distance**, so the
 same force-vs-distance gives the same result at any speed), :func:`sum_y_2m_max` against
 :func:`prudhomme_limit`, :func:`y_over_q_2m_max` against :data:`YQ_LIMIT`,
 :func:`instability_rms` against half the Prud'homme limit. Forces ``sum_y``, ``y``, ``q`` [N],
@@ -27,23 +27,24 @@ from railjax.analysis.comfort import apply_weighting
 from railjax.model.params import VehicleParams, static_wheel_load
 
 SLIDING_WINDOW_M = 2.0
-"""Length of the EN 14363 sliding mean of sum Y and Y/Q [m] (spec §4)."""
+"""Length of the EN 14363 sliding mean of sum Y and Y/Q [m] (docs/assessment.md §4)."""
 YQ_LIMIT = 0.8
-"""Derailment quotient limit on (Y/Q)_2m [1] (spec §4)."""
+"""Derailment quotient limit on (Y/Q)_2m [1] (docs/assessment.md §4)."""
 PRUDHOMME_BASE_N = 10.0e3
-"""Constant term of the Prud'homme limit (sum Y_2m)_lim = 10 kN + 2 Q0 / 3 [N] (spec §4)."""
+"""Constant term of the Prud'homme limit (sum Y_2m)_lim = 10 kN + 2 Q0 / 3 [N]
+(docs/assessment.md §4)."""
 INSTABILITY_WINDOW_M = 100.0
-"""Sliding window of the instability rms [m] (spec §4)."""
+"""Sliding window of the instability rms [m] (docs/assessment.md §4)."""
 INSTABILITY_HALF_BAND_HZ = 2.0
 """Half width of the instability band-pass around the hunting frequency [Hz] (UIC 518 f0 +- 2)."""
 INSTABILITY_FILTER_ORDER = 4
 """Butterworth prototype order of the instability band-pass (scipy ``N``: an 8th-order band-pass,
 4 sections, -3 dB at f0 +- 2 Hz)."""
 INSTABILITY_LIMIT_FRACTION = 0.5
-"""Instability limit = this fraction of the Prud'homme limit (spec §4)."""
+"""Instability limit = this fraction of the Prud'homme limit (docs/assessment.md §4)."""
 
 
-# --- EN 14363 running safety (spec §4) -----------------------------------------------------------
+# --- EN 14363 running safety (docs/assessment.md §4) ----------------------------------------------
 
 
 def sliding_kernel(spacing_m: float, window_m: float) -> np.ndarray:
@@ -72,7 +73,7 @@ def sliding_kernel(spacing_m: float, window_m: float) -> np.ndarray:
 
 
 def sliding_mean_distance(x, spacing_m: float, window_m: float = SLIDING_WINDOW_M, axis: int = -1):
-    """Trailing sliding mean over a window in distance (spec `assessment.md` §4, EN 14363).
+    """Trailing sliding mean over a window in distance (docs/assessment.md §4, EN 14363).
 
     Output ``[i]`` is the mean of the piecewise-linear ``x`` over the ``window_m`` metres ending at
     input sample ``i + L - 1``, ``L = len(sliding_kernel(spacing_m, window_m))`` ("valid" part
@@ -105,22 +106,27 @@ def sliding_mean_distance(x, spacing_m: float, window_m: float = SLIDING_WINDOW_
 
 
 def prudhomme_limit(params: VehicleParams) -> jax.Array:
-    """Prud'homme limit ``(sum Y_2m)_lim = 10 kN + 2 Q0 / 3`` [N] (spec §4, EN 14363).
+    """Prud'homme limit ``(sum Y_2m)_lim = 10 kN + 2 Q0 / 3`` [N] (docs/assessment.md §4, EN 14363).
 
     ``Q0`` the static wheel load (:func:`railjax.model.params.static_wheel_load`), so ``2 Q0`` is
-    the static axle load: the spec's ``10 + 2Q0/3`` with ``2Q0`` in kN. 48.4 kN for the reference
+    the static axle load: EN 14363's ``10 + 2Q0/3`` with ``2Q0`` in kN. 48.4 kN for the reference
     car.
     """
     return PRUDHOMME_BASE_N + 2.0 * static_wheel_load(params) / 3.0
 
 
 def instability_limit(params: VehicleParams) -> jax.Array:
-    """Instability limit: half the Prud'homme limit [N] (spec §4); 24.2 kN for the reference car."""
+    """Instability limit: half the Prud'homme limit [N] (docs/assessment.md §4).
+
+    24.2 kN for the reference car.
+    """
     return INSTABILITY_LIMIT_FRACTION * prudhomme_limit(params)
 
 
 def sum_y_2m_max(sum_y, spacing_m: float, *, window_m: float = SLIDING_WINDOW_M, axis: int = -2):
-    """Max over the record of ``|2 m sliding mean of sum Y|`` per wheelset [N] (spec §4).
+    """Max over the record of ``|2 m sliding mean of sum Y|`` per wheelset [N].
+
+    See docs/assessment.md §4.
 
     Args:
         sum_y: (..., n, 4) guiding force ``Y_1 + Y_2 - Y_flange`` per wheelset [N]
@@ -137,7 +143,7 @@ def sum_y_2m_max(sum_y, spacing_m: float, *, window_m: float = SLIDING_WINDOW_M,
 
 
 def y_over_q_2m_max(y, q, spacing_m: float, *, window_m: float = SLIDING_WINDOW_M, axis: int = -3):
-    """Max over the record of ``|2 m sliding mean of Y/Q|`` per wheel [1] (spec §4).
+    """Max over the record of ``|2 m sliding mean of Y/Q|`` per wheel [1] (docs/assessment.md §4).
 
     The signed quotient is averaged (EN 14363 evaluates both tails of ``(Y/Q)_2m``), then the
     largest magnitude is taken; compare with :data:`YQ_LIMIT`. ``Q > 0`` is assumed: a run in which
@@ -200,9 +206,9 @@ def instability_rms(
     ``sum Y`` is band-passed around the hunting frequency, ``f_h +- 2`` Hz by default (UIC 518's
     ``f0 +- 2`` Hz; :func:`instability_filter`, an IIR run by :func:`apply_weighting` from rest),
     its square averaged over sliding ``window_m`` (100 m) windows in distance
-    (:func:`sliding_mean_distance`), and the largest root taken (spec §4). Limit: half the
-    Prud'homme limit (:data:`INSTABILITY_LIMIT_FRACTION`). A harmonic ``A sin(2 pi f_h t)`` gives
-    ``A / sqrt 2``.
+    (:func:`sliding_mean_distance`), and the largest root taken (docs/assessment.md §4). Limit:
+    half the Prud'homme limit (:data:`INSTABILITY_LIMIT_FRACTION`). A harmonic
+    ``A sin(2 pi f_h t)`` gives ``A / sqrt 2``.
 
     Args:
         sum_y: (..., n, 4) guiding force per wheelset [N], time along ``axis``.

@@ -1,9 +1,9 @@
 """Wheel/rail contact per wheelset: linear geometry, creepages, flange, normal loads, forces.
 
-Pipeline stage "contact" (spec `contact.md` §1-§3, §5), between the track and the equations of
+Pipeline stage "contact" (docs/contact.md §1-§3, §5), between the track and the equations of
 motion. In: each wheelset's lateral displacement relative to the track ``u = y_w - alignment``
 and the velocities; out: :class:`WheelsetForces`, the contact forces on each wheel and their
-resultants on the wheelset (the right-hand sides of `model.md` §5 wheelset equations).
+resultants on the wheelset (the right-hand sides of the wheelset equations, docs/model.md §5).
 
 Shapes: per-wheelset quantities are ``(...)`` (``(4,)`` for the car), per-wheel ones ``(..., 2)``
 with the wheel axis last, ``[wheel 1 at y = +e0, wheel 2 at y = -e0]``. Functions act on one
@@ -13,7 +13,7 @@ Signs (:mod:`railjax.model.conventions`): ``y`` towards wheel 1, yaw and roll ri
 and x, forces on the wheelset. Contact point of wheel i at ``(0, side_i e0, -r0)`` from the axle
 centre, ``side = (+1, -1)``. The contact normal (into the wheel) of wheel i is
 ``(0, -side_i sin(gamma_i), cos(gamma_i))`` and the in-plane lateral axis
-``(0, cos(gamma_i), side_i sin(gamma_i))``, which gives (spec §3, paper eqs. (13)-(17))::
+``(0, cos(gamma_i), side_i sin(gamma_i))``, which gives (docs/contact.md §3, paper eqs. (13)-(17))::
 
     X_i = Tx_i
     Y_i = Ty_i cos(gamma_i) - side_i N_i sin(gamma_i)
@@ -24,7 +24,7 @@ Symbols: ``r0, e0`` rolling radius and half contact distance [m], ``conicity`` [
 ``roll_w = roll_coeff u / e0`` [rad]), ``speed`` [m/s] (must be > 0: creepages are divided by it).
 
 References:
-    Spec `contact.md` §1-§3, §5 and `model.md` §5; M. Dumitriu (2016), eqs. (3), (10)-(17).
+    docs/contact.md §1-§3, §5 and docs/model.md §5; M. Dumitriu (2016), eqs. (3), (10)-(17).
     O. Polach, Vehicle System Dynamics Suppl. 33 (1999) 728-739; O. Polach, Wear 258 (2005)
     992-1000 (creep forces, :mod:`railjax.model.creep`).
 """
@@ -52,7 +52,7 @@ def _side():
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class ContactGeometry:
-    """Linearised contact geometry (spec §1).
+    """Linearised contact geometry (docs/contact.md §1).
 
     Attributes:
         r: (..., 2) rolling radii ``r0 +/- conicity u`` [m].
@@ -66,7 +66,7 @@ class ContactGeometry:
 
 
 def contact_geometry(params, u) -> ContactGeometry:
-    """Linear tread-contact geometry of a wheelset displaced by ``u`` (spec §1).
+    """Linear tread-contact geometry of a wheelset displaced by ``u`` (docs/contact.md §1).
 
     Args:
         params: :class:`railjax.model.params.VehicleParams`.
@@ -91,7 +91,7 @@ def _sin_cos(gamma):
 
 
 def creepages(params, u, du, dy_w, yaw_w, dyaw_w, spin_w, speed, options, *, sin_cos_gamma=None):
-    """Linear creepages of both wheels (spec §2).
+    """Linear creepages of both wheels (docs/contact.md §2).
 
     With side = (+1, -1) for wheels (1, 2) and the wheelset spinning at ``speed/r0 + spin_w``::
 
@@ -142,7 +142,9 @@ def creepages(params, u, du, dy_w, yaw_w, dyaw_w, spin_w, speed, options, *, sin
 
 
 def flange_force(params, u, options):
-    """Flange reaction ``Y_sigma`` [N] (...) of the dead-band rail spring (spec §5, eq. (3)).
+    """Flange reaction ``Y_sigma`` [N] (...) of the dead-band rail spring (paper eq. (3)).
+
+    See docs/contact.md §5.
 
     ``'exact'``: ``k_yr H(|u| - sigma/2) sign(u) (|u| - sigma/2)``, written without branches as
     ``k_yr (u - clip(u, -sigma/2, sigma/2))``. ``'smooth'``: the two hinges rounded by softplus
@@ -188,7 +190,7 @@ LIFT_LOAD_FRACTION = 1e-3
 def derailment_quotient(params, forces: WheelsetForces):
     """(..., 2) ``|Y / Q|`` per wheel [1], with the flange reaction on the flanging wheel.
 
-    EN 14363's derailment quotient (spec `assessment.md` §4, limit 0.8), instantaneous. ``Q`` is
+    EN 14363's derailment quotient (docs/assessment.md §4, limit 0.8), instantaneous. ``Q`` is
     floored at :data:`LIFT_LOAD_FRACTION` of the static load, so a lifting wheel gives a large
     finite quotient.
     """
@@ -197,7 +199,7 @@ def derailment_quotient(params, forces: WheelsetForces):
 
 
 def in_flange_contact(params, u):
-    """(...) bool: the flange clearance is consumed, ``|u| > sigma/2`` (spec §5 flag)."""
+    """(...) bool: the flange clearance is consumed, ``|u| > sigma/2`` (docs/contact.md §5 flag)."""
     return jnp.abs(u) > 0.5 * params.track.clearance
 
 
@@ -218,7 +220,7 @@ class WheelsetForces:
             flange reaction on the flanging wheel (wheel 1 for ``u > 0``, wheel 2 for
             ``u < 0``); the two add up to ``lateral``. The force EN 14363's Y/Q reads.
         lateral: (...) resultant lateral force ``Y1 + Y2 - Y_flange`` [N] (the track-shift
-            force ΣY of spec `assessment.md` §4).
+            force ΣY of docs/assessment.md §4).
         yaw_moment: (...) ``-e0 (X1 - X2)`` [N m].
         spin_moment: (...) ``-r0 (X1 + X2)`` [N m].
         xi_x: (..., 2) longitudinal creepages [1].
@@ -243,7 +245,9 @@ class WheelsetForces:
 
 
 def solve_normal_loads(params, gamma, ty, roll_moment, *, sin_cos_gamma=None):
-    """Normal loads ``N (..., 2)`` [N] from the vertical and roll balances, given ``Ty`` (spec §3).
+    """Normal loads ``N (..., 2)`` [N] from the vertical and roll balances, given ``Ty``.
+
+    See docs/contact.md §3.
 
     Vertical: ``Q1 + Q2 = 2 Q0``. Roll about the axle (x), with the moment of a force at
     ``(0, side e0, -r0)`` being ``side e0 F_z + r0 F_y``::
@@ -299,10 +303,10 @@ def wheelset_forces(
     speed,
     suspension_roll_moment,
 ) -> WheelsetForces:
-    """All contact forces on each wheelset, with the coupled normal-load solve (spec §3).
+    """All contact forces on each wheelset, with the coupled normal-load solve (docs/contact.md §3).
 
     Roll balance of the wheelset about its axle (J_xw roll_w'' dropped, a documented
-    simplification; spec §3)::
+    simplification; docs/contact.md §3)::
 
         0 = r0 (Y1 + Y2) + e0 (Q1 - Q2) -/+ r0 Y_sigma + suspension_roll_moment
             + J_yw (speed / r0) dyaw_w

@@ -1,6 +1,6 @@
 """Symbols, units, sign conventions and state layout of railjax: written once, used everywhere.
 
-Frame and signs (spec `model.md` §2), right-handed, SI units throughout:
+Frame and signs (docs/model.md §2), right-handed, SI units throughout:
 
 * ``x`` along the direction of travel, ``y`` lateral, positive towards wheel 1 of every wheelset,
   ``z`` up. Wheel 1 sits at ``y = +e0``, wheel 2 at ``y = -e0``.
@@ -12,7 +12,7 @@ Frame and signs (spec `model.md` §2), right-handed, SI units throughout:
 * Bogie 1 (front) is at ``x = +a_c``, bogie 2 at ``x = -a_c``. Within bogie ``i`` the leading
   wheelset ``j = 2i - 1`` is at ``+a_b`` and the trailing one ``j = 2i`` at ``-a_b``.
 * Relative wheelset/track displacement ``u_j = y_w[j] - alignment(x_j)`` [m], positive towards
-  wheel 1 (spec `contact.md`).
+  wheel 1 (docs/contact.md).
 * Creepages are (wheel material velocity - rail velocity) / speed at the contact point; creep
   forces on the wheel oppose them (linear Kalker ``F_x = -f11 * xi_x``).
 * Forces are those acting *on* the body named; ``Y`` is lateral, ``X`` longitudinal, ``Q`` vertical

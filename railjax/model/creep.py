@@ -1,4 +1,4 @@
-"""Hertz contact ellipse, Kalker creep coefficients and creep-force laws (spec `contact.md` §4).
+"""Hertz contact ellipse, Kalker creep coefficients and creep-force laws (docs/contact.md §4).
 
 Pipeline stage "creep": given the normal load ``N`` [N] of a wheel and its creepages, return the
 tangential forces on the wheel in the contact plane.
@@ -10,7 +10,8 @@ Design:
   ``Q0``, and Kalker's coefficients ``c11, c22, c23`` at ``a0 / b0``. At run time the semi-axes
   are scaled with ``(N / Q0)^(1/3)`` (Hertz: ``a, b ~ N^(1/3)`` for fixed curvatures), so the
   ratio ``a / b`` and hence ``c_ij`` stay those of the static load. The curvatures are those of
-  the centred wheelset (linear geometry, spec §1): their variation with ``u`` is neglected.
+  the centred wheelset (linear geometry, docs/contact.md §1): their variation with ``u`` is
+  neglected.
 * A creep law is an object with one method, :meth:`AbstractCreepLaw.forces`; :class:`LinearKalker`
   and :class:`Polach` are the two final implementations, picked by :func:`creep_law`.
 * Everything broadcasts: ``normal_load``, ``xi_x``, ``xi_y``, ``spin`` may be e.g. ``(4, 2)``
@@ -38,7 +39,7 @@ References:
     O. Polach, "Creep forces in simulations of traction vehicles running on adhesion limit",
     Wear 258 (2005) 992-1000.
     J. J. Kalker, "Three-dimensional elastic bodies in rolling contact", Kluwer, 1990 (creep
-    coefficients c11, c22, c23 for Poisson ratio 0.25, tabulated in spec `contact.md` §4).
+    coefficients c11, c22, c23 for Poisson ratio 0.25, tabulated in docs/contact.md §4).
     K. L. Johnson, "Contact Mechanics", Cambridge University Press, 1985, §4.2 (Hertz ellipse
     from the complete elliptic integrals).
 """
@@ -59,7 +60,7 @@ from railjax.model.interp import hermite_uniform
 from railjax.model.params import static_wheel_load
 
 _ETA = 1e-12
-"""Safe-norm regulariser [1] for creepage norms (spec §4 'Numerics')."""
+"""Safe-norm regulariser [1] for creepage norms (docs/contact.md §4 'Numerics')."""
 
 _ETA_RULE = 1e-12
 """Rounding width [1] (squared creepage) of the max() in Polach's xi_yC rule: (1e-6)^2."""
@@ -146,7 +147,7 @@ def _log_axis_factor(t):
 
 
 def hertz_m_n(theta_deg):
-    """Hertz coefficients m, n [1] at the auxiliary angle theta [deg] (spec §4).
+    """Hertz coefficients m, n [1] at the auxiliary angle theta [deg] (docs/contact.md §4).
 
     Args:
         theta_deg: (...) auxiliary angle, cos(theta) = |B - A| / (A + B), in [5, 90] deg
@@ -157,15 +158,15 @@ def hertz_m_n(theta_deg):
 
     The values are exact Hertz theory (complete elliptic integrals, Johnson 1985 §4.2) tabulated
     every 0.5 deg at import and interpolated by cubic Hermite splines in log: they reproduce the
-    spec's table to its printed digits except n(10 deg), printed 0.319 where the theory gives
-    0.311 (the printed pair is not self-consistent: n/m = b/a = 0.0470 at 10 deg).
+    table of docs/contact.md §4 to its printed digits except n(10 deg), printed 0.319 where the
+    theory gives 0.311 (the printed pair is not self-consistent: n/m = b/a = 0.0470 at 10 deg).
     """
     t = jnp.radians(90.0 - jnp.asarray(theta_deg, dtype=jnp.float64))
     return jnp.exp(_log_axis_factor(t)), jnp.exp(_log_axis_factor(-t))
 
 
 def hertz_semi_axes(normal_load, curvature_x, curvature_y, young_modulus, poisson_ratio):
-    """Hertz semi-axes ``(a, b)`` [m] of two bodies of the same material (spec §4).
+    """Hertz semi-axes ``(a, b)`` [m] of two bodies of the same material (docs/contact.md §4).
 
     Args:
         normal_load: (...) normal load N [N].
@@ -188,7 +189,7 @@ def hertz_semi_axes(normal_load, curvature_x, curvature_y, young_modulus, poisso
 
 
 # ----------------------------------------------------------------------------------------------
-# Kalker coefficients, Poisson ratio 0.25 (spec §4 table), natural cubic spline in log-log.
+# Kalker coefficients, Poisson ratio 0.25 (table in docs/contact.md §4), natural cubic spline, log.
 # ----------------------------------------------------------------------------------------------
 _KALKER_G = np.array([0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0])
 _KALKER_LOW = np.array(  # a/b = g (a <= b): c11, c22, c23
@@ -219,7 +220,7 @@ _KALKER_HIGH = np.array(  # a/b = 1/g for g = 0.9, 0.8, ..., 0.1
     ]
 )
 KALKER_A_OVER_B = np.concatenate([_KALKER_G, 1.0 / _KALKER_G[-2::-1]])
-"""(19,) semi-axis ratios a/b of the tabulated Kalker coefficients (spec §4)."""
+"""(19,) semi-axis ratios a/b of the tabulated Kalker coefficients (docs/contact.md §4)."""
 KALKER_TABLE = np.concatenate([_KALKER_LOW, _KALKER_HIGH])
 """(19, 3) tabulated c11, c22, c23 [1] at :data:`KALKER_A_OVER_B`, Poisson ratio 0.25."""
 
@@ -255,7 +256,8 @@ def kalker_coefficients(a_over_b):
 
     Returns:
         (c11, c22, c23): (...) each [1]. A natural cubic spline of log c in log(a/b) through all
-        19 nodes of the spec's table: reproduces every node, C2-smooth, monotone between nodes.
+        19 nodes of the table in docs/contact.md §4: reproduces every node, C2-smooth, monotone
+        between nodes.
     """
     x = jnp.clip(jnp.log(jnp.asarray(a_over_b, dtype=jnp.float64)), _KX[0], _KX[-1])
     i = jnp.clip(jnp.searchsorted(jnp.asarray(_KX), x, side="right") - 1, 0, _KX.shape[0] - 2)
@@ -302,7 +304,9 @@ class ContactPatch:
 
 
 def contact_patch(params) -> ContactPatch:
-    """Hertz ellipse and Kalker coefficients of the centred wheel at the static load (spec §4).
+    """Hertz ellipse and Kalker coefficients of the centred wheel at the static load.
+
+    See docs/contact.md §4.
 
     Curvature sums (Hertz): ``A_H = (1/r0 + 1/R_rail_x) / 2`` with a straight rail
     (``1/R_rail_x = 0``), ``B_H = (1/rail_crown_radius - 1/wheel_transverse_radius) / 2``: the
@@ -344,7 +348,9 @@ def semi_axes(patch: ContactPatch, normal_load):
 
 
 def creep_coefficients(patch: ContactPatch, normal_load):
-    """Linear Kalker creep coefficients ``(f11, f22, f23)`` at normal load N (spec §4 step 6).
+    """Linear Kalker creep coefficients ``(f11, f22, f23)`` at normal load N.
+
+    See docs/contact.md §4, step 6.
 
     Args:
         patch: :class:`ContactPatch`.
@@ -392,13 +398,13 @@ def _stateless(cls):
 @final
 @_stateless
 class LinearKalker(AbstractCreepLaw):
-    """Kalker's linear theory: ``Tx = -f11 xi_x``, ``Ty = -f22 xi_y - f23 spin`` (spec §4.6).
+    """Kalker's linear theory: ``Tx = -f11 xi_x``, ``Ty = -f22 xi_y - f23 spin``.
 
     The coefficients use semi-axes scaled with ``(N/Q0)^(1/3)``, so the forces grow as
     ``N^(2/3)`` (``f23`` as ``N``). No saturation: valid at small creepage only.
 
     References:
-        Kalker (1990); spec `contact.md` §4 step 6.
+        Kalker (1990); docs/contact.md §4 step 6.
     """
 
     def forces(self, patch, normal_load, xi_x, xi_y, spin, speed, params):  # noqa: D102
@@ -419,7 +425,9 @@ def _smooth_max(p, q, width):
 
 
 def spin_corrected_lateral_creepage(xi_y, spin, a):
-    """Square of Polach's spin-corrected lateral creepage, ``xi_yC^2`` [1] (spec §4 step 1).
+    """Square of Polach's spin-corrected lateral creepage, ``xi_yC^2`` [1].
+
+    See docs/contact.md §4, step 1.
 
     Polach (1999), section on spin: ``xi_yC = xi_y + spin a`` if ``|xi_y + spin a| > |xi_y|``,
     else ``xi_yC = xi_y``. That is ``|xi_yC| = max(|xi_y|, |xi_y + spin a|)``: the spin only
@@ -427,9 +435,10 @@ def spin_corrected_lateral_creepage(xi_y, spin, a):
     in Polach's paper and the only one consistent with its own pure-spin limit: with the
     opposite inequality, pure spin (xi_x = xi_y = 0) gives xi_yC = 0, hence eps_M = 0 and no
     lateral force at all, whereas Kalker's theory (which Polach reproduces at small creepage,
-    spec §4 step 6) gives ``Ty = -f23 spin``. Physically, when lateral and spin creepage act the
-    same way the slip area grows; when they oppose, the spin's slip field (linear in x across
-    the patch) does not cancel the uniform lateral slip, so the creepage is not reduced.
+    docs/contact.md §4 step 6) gives ``Ty = -f23 spin``. Physically, when lateral and spin
+    creepage act the same way the slip area grows; when they oppose, the spin's slip field
+    (linear in x across the patch) does not cancel the uniform lateral slip, so the creepage is
+    not reduced.
 
     Only ``xi_yC^2`` enters the method (through ``xi_C`` and ``|xi_yC|``), so the max is taken
     of the squares; it is rounded over ``_ETA_RULE`` to keep the law differentiable where the
@@ -480,7 +489,7 @@ def _translational_impl(gpiab, c11, c22, n_mu, k_a, k_s, xi_x, xi_y, xi_c, *, di
 def _translational(gpiab, c11, c22, n_mu, k_a, k_s, xi_x, xi_y, xi_c):
     """:func:`_translational_impl` as printed, with the directional tangent at ``xi = 0``.
 
-    ``C_jj = sqrt((c11 xi_x/xi)^2 + (c22 xi_y/xi)^2)`` (spec §4 step 2) depends on the
+    ``C_jj = sqrt((c11 xi_x/xi)^2 + (c22 xi_y/xi)^2)`` (docs/contact.md §4 step 2) depends on the
     direction of ``(xi_x, xi_y)`` only, so it has no limit at ``xi = 0``, where the safe norm
     sets it to the mean of c11 and c22. Each translational force is its creepage component
     times ``F / xi_C``, so at ``xi = 0`` its derivative along that component is the *value*
@@ -488,11 +497,11 @@ def _translational(gpiab, c11, c22, n_mu, k_a, k_s, xi_x, xi_y, xi_c):
     and ``dTy/dxi_y`` about 9 % too large on the reference car (a/b = 0.64). The rule returns
     instead the one-sided limits of the difference quotients along each creepage (``C_jj = c11``
     along ``xi_x``, ``c22`` along ``xi_y``): at zero spin they are Kalker's ``-f11``, ``-f22``
-    (spec §4 step 6), and with the cone's static spin (``xi_C = |psi a| > 0`` at ``xi = 0``,
-    spec §4 step 7) the saturated slopes ``-F(c11) / xi_C``, ``-F(c22) / xi_C``. Everywhere
-    else the tangent is the ordinary one. The primal is the printed law, op for op, so values
-    (and the cost of undifferentiated runs) are unchanged; a differentiated run evaluates the
-    force magnitude twice.
+    (docs/contact.md §4 step 6), and with the cone's static spin (``xi_C = |psi a| > 0`` at
+    ``xi = 0``, docs/contact.md §4 step 7) the saturated slopes ``-F(c11) / xi_C``,
+    ``-F(c22) / xi_C``. Everywhere else the tangent is the ordinary one. The primal is the
+    printed law, op for op, so values (and the cost of undifferentiated runs) are unchanged; a
+    differentiated run evaluates the force magnitude twice.
     """
     return _translational_impl(gpiab, c11, c22, n_mu, k_a, k_s, xi_x, xi_y, xi_c, directional=False)
 
@@ -507,7 +516,7 @@ def _translational_jvp(primals, tangents):
 class Polach(AbstractCreepLaw):
     """Polach's method with spin (1999), reduction factors and falling friction (2005).
 
-    Steps (spec §4 1-7), forces written as on the wheel, opposing the creepage:
+    Steps (docs/contact.md §4, steps 1-7), forces written as on the wheel, opposing the creepage:
 
     1. ``xi_yC`` by :func:`spin_corrected_lateral_creepage`.
     2. ``xi_C = |(xi_x, xi_yC)|``, ``xi = |(xi_x, xi_y)|``,
@@ -534,7 +543,7 @@ class Polach(AbstractCreepLaw):
 
     References:
         Polach, Vehicle System Dynamics Suppl. 33 (1999) 728-739;
-        Polach, Wear 258 (2005) 992-1000; spec `contact.md` §4.
+        Polach, Wear 258 (2005) 992-1000; docs/contact.md §4.
     """
 
     def forces(self, patch, normal_load, xi_x, xi_y, spin, speed, params):  # noqa: D102
@@ -579,7 +588,7 @@ class Polach(AbstractCreepLaw):
 
 
 def polach_k_m_printed(eps_m):
-    """K_M exactly as printed by Polach (1999) (spec §4 step 5); for tests and reference."""
+    """K_M exactly as printed by Polach (1999) (docs/contact.md §4 step 5); for tests."""
     d = (eps_m**2 - 1.0) / (eps_m**2 + 1.0)
     return (
         jnp.abs(eps_m) * (d**3 / 3.0 - d**2 / 2.0 + 1.0 / 6.0)

@@ -1,6 +1,6 @@
 """The 21-DOF vehicle/track model as a pure state-derivative function.
 
-Pipeline of one evaluation, one line per stage (spec `model.md` §5):
+Pipeline of one evaluation, one line per stage (docs/model.md §5):
 
     track      alignment and slope under each wheelset      (railjax.model.track.evaluate)
     kinematics u = y_w - alignment, du = dy_w - speed * slope
@@ -60,7 +60,7 @@ class PreparedModel:
         inv_mass: (17,) reciprocal of the mass diagonal.
         patch: contact patch and Kalker coefficients at the static load.
         delays: (4,) distance of each wheelset behind the leading one [m]: 0, 2a_b, 2a_c,
-            2a_c + 2a_b (spec `track.md` §4; the paper's ``x - a_b`` is a misprint).
+            2a_c + 2a_b (docs/track.md §4; the paper's ``x - a_b`` is a misprint).
     """
 
     params: VehicleParams
@@ -201,7 +201,7 @@ def floor_acceleration(
 ) -> jax.Array:
     """(..., 3) carbody lateral floor acceleration at centre, front and rear bogie [m/s^2].
 
-    ``a(x) = ddy_c + x ddyaw_c + h_floor ddroll_c`` at x = 0, +a_c, -a_c (spec `assessment.md`
+    ``a(x) = ddy_c + x ddyaw_c + h_floor ddroll_c`` at x = 0, +a_c, -a_c (docs/assessment.md
     §1, roll convention of :mod:`railjax.model.conventions`: the floor lies ``h_floor`` below the
     centre of mass). With ``include_gravity`` the accelerometer's gravity component ``g * roll_c``
     is added (a real floor accelerometer measures it; the paper's figures are kinematic).

@@ -24,10 +24,10 @@ class ModelOptions:
         flange: ``"exact"`` dead-band spring of paper eq. (3), or ``"smooth"`` softplus hinge of
             width ``params.track.flange_smoothing`` (for gradient work).
         flange_roll_sign: ``"consistent"`` (flange moment -r0*Y_sigma in the wheelset roll
-            balance, loads the flanging wheel; spec `contact.md` §3) or ``"printed"`` (+r0*Y_sigma
+            balance, loads the flanging wheel; docs/contact.md §3) or ``"printed"`` (+r0*Y_sigma
             as printed in the paper's eq. (14)).
         normal_load_passes: fixed-point passes of the coupled creep-force/normal-load solve.
-        lateral_creep_over_cos: divide the lateral creepage by cos(gamma) (spec `contact.md` §2).
+        lateral_creep_over_cos: divide the lateral creepage by cos(gamma) (docs/contact.md §2).
 
     Example:
         >>> opts = ModelOptions(creep_law="kalker", flange="smooth")

@@ -7,7 +7,7 @@ sub-tree, ``params.dampers``, that can be taken and written back as a unit. Choi
 (which creep law, exact or smoothed flange, ...) are static:
 :class:`railjax.model.options.ModelOptions`.
 
-All values are SI and *per element* (spec `model.md` §4, §6): Table 1 of the paper gives group
+All values are SI and *per element* (docs/model.md §4, §6): Table 1 of the paper gives group
 totals, which the preset file divides out, with a source beside every value.
 
 Example:
@@ -61,7 +61,7 @@ class Bodies:
 
 @_group
 class Geometry:
-    """Lengths [m]: half-distances and heights of the suspension planes (spec `model.md` §3)."""
+    """Lengths [m]: half-distances and heights of the suspension planes (docs/model.md §3)."""
 
     a_c: Any
     a_b: Any
@@ -100,7 +100,7 @@ class Dampers:
 
 @_group
 class Contact:
-    """Wheel/rail contact: linear geometry, material, friction, Polach factors (`contact.md`)."""
+    """Wheel/rail contact: linear geometry, material, friction, Polach factors (docs/contact.md)."""
 
     r0: Any
     e0: Any
@@ -121,7 +121,7 @@ class Contact:
 
 @_group
 class TrackParams:
-    """Track lateral flexibility at the flange and flange clearance (spec `contact.md` §5)."""
+    """Track lateral flexibility at the flange and flange clearance (docs/contact.md §5)."""
 
     k_yr: Any
     clearance: Any
@@ -498,7 +498,7 @@ def parse_assignments(items: list[str] | None) -> dict[str, float]:
 
 
 def static_wheel_load(params: VehicleParams) -> jnp.ndarray:
-    """Static wheel load Q0 = g (m_c + 2 m_b + 4 m_w) / 8 [N] (spec `model.md` §6)."""
+    """Static wheel load Q0 = g (m_c + 2 m_b + 4 m_w) / 8 [N] (docs/model.md §6)."""
     b = params.bodies
     return GRAVITY * (b.m_c + 2.0 * b.m_b + 4.0 * b.m_w) / 8.0
 

@@ -193,7 +193,7 @@ def preset_scenario(name_or_path: str | Path = "dumitriu2016") -> dict[str, floa
 
     * ``alignment_scale`` [1]: factor on the D1-band sigma of every quality level, in
       ``(0, 10]`` (the paper's track may have been scaled to its quality level over another
-      band or quantity than the D1 band: spec `reference-results.md`);
+      band or quantity than the D1 band: docs/validation.md §4);
     * ``lambda_min_m``, ``lambda_max_m`` [m]: the synthesised wavelength band
       (:class:`railjax.model.trackspec.TrackSpec`), given together, ``0 < lambda_min_m <
       lambda_max_m``; whether the band suits a track grid is checked where the tracks are

@@ -1,8 +1,9 @@
 """The target of the track synthesis: ORE B176 alignment PSD and UIC 518 quality levels.
 
-Spec `track.md` §1-§2. Spatial frequency ``Omega`` [rad/m]; one-sided PSD [m^2/(rad/m)] unless a
-name says otherwise (``_per_cycle``: per cycle/m; ``_mm2``: mm^2). :func:`quality_sigma` gives
-the D1-band (3-25 m) standard deviation of a quality level (QN1, QN2) at a speed class.
+Documented in docs/track.md §1-§2. Spatial frequency ``Omega`` [rad/m]; one-sided PSD
+[m^2/(rad/m)] unless a name says otherwise (``_per_cycle``: per cycle/m; ``_mm2``: mm^2).
+:func:`quality_sigma` gives the D1-band (3-25 m) standard deviation of a quality level (QN1, QN2)
+at a speed class.
 """
 
 from __future__ import annotations
@@ -27,11 +28,11 @@ D1_BAND_M = (3.0, 25.0)
 """Wavelength band D1 of EN 14363 / UIC 518 [m]."""
 
 MM2_PER_CYCLE_FACTOR = 2.0 * math.pi * 1e6
-"""m^2/(rad/m) -> mm^2/(cycle/m), one-sided to one-sided (spec §1)."""
+"""m^2/(rad/m) -> mm^2/(cycle/m), one-sided to one-sided (docs/track.md §1)."""
 
 
 def ore_b176_psd(omega, A=A_HIGH):
-    """ORE B176 alignment PSD, ONE-SIDED, in m^2/(rad/m) (spec §1).
+    """ORE B176 alignment PSD, ONE-SIDED, in m^2/(rad/m) (docs/track.md §1).
 
     ``S(omega) = A Omega_c^2 / ((omega^2 + Omega_r^2) (omega^2 + Omega_c^2))``.
 
@@ -52,7 +53,7 @@ def ore_b176_psd(omega, A=A_HIGH):
 
 
 def _ore_antiderivative(omega):
-    # Partial fractions of Omega_c^2 / ((w^2 + r^2)(w^2 + c^2)); spec §1.
+    # Partial fractions of Omega_c^2 / ((w^2 + r^2)(w^2 + c^2)); docs/track.md §1.
     k = OMEGA_C**2 / (OMEGA_C**2 - OMEGA_R**2)
     return k * (jnp.arctan(omega / OMEGA_R) / OMEGA_R - jnp.arctan(omega / OMEGA_C) / OMEGA_C)
 
@@ -137,7 +138,7 @@ def _speed_class(vmax_kmh: float) -> int:
         raise TrackError(f"maximum speed must be a number in km/h, got {vmax_kmh!r}") from None
     if not (math.isfinite(v) and 0.0 < v <= 300.0):
         raise TrackError(f"maximum speed {v:g} km/h is outside the UIC 518 range (0, 300] km/h")
-    # Classes are closed above: 80 < V <= 120 is class 1 (spec §2).
+    # Classes are closed above: 80 < V <= 120 is class 1 (docs/track.md §2).
     return next(i for i, upper in enumerate(_SPEED_CLASS_UPPER_KMH) if v <= upper)
 
 
@@ -151,7 +152,9 @@ def _quality_key(quality: str) -> str:
 
 
 def quality_sigma(quality: str, vmax_kmh: float) -> float:
-    """Alignment standard deviation in the D1 band (3-25 m) [m] for a quality level (spec §2).
+    """Alignment standard deviation in the D1 band (3-25 m) [m] for a quality level.
+
+    See docs/track.md §2.
 
     Args:
         quality: ``"QN1"`` or ``"QN2"`` (UIC 518 4th ed. / EN 14363).
@@ -173,7 +176,7 @@ def quality_sigma(quality: str, vmax_kmh: float) -> float:
 
 
 def isolated_defect_max(quality: str, vmax_kmh: float) -> float:
-    """Maximum isolated alignment defect in the D1 band [m] (zero-to-peak), spec §2.
+    """Maximum isolated alignment defect in the D1 band [m] (zero-to-peak), docs/track.md §2.
 
     Same arguments, classes and errors as :func:`quality_sigma`; e.g. 7e-3 for QN2 at 200 km/h.
     """

@@ -1,6 +1,6 @@
 """Suspension of the car: mass matrix and the linear stiffness and damping matrices.
 
-Every Kelvin-Voigt element of spec `model.md` §4 is described by the row ``B`` that maps the 17
+Every Kelvin-Voigt element of docs/model.md §4 is described by the row ``B`` that maps the 17
 coordinates ``q`` (layout in :mod:`railjax.model.conventions`) to the element's deflection at its
 attachment points, with a stiffness ``k`` and damping ``c`` (already multiplied by the number of
 identical elements it stands for). Virtual work then gives
@@ -8,8 +8,8 @@ identical elements it stands for). Virtual work then gives
     K_s = sum_e k_e B_e^T B_e,    C_s = sum_e c_e B_e^T B_e,
 
 symmetric and positive semi-definite by construction, so no printed equation of the paper is
-retyped (its misprints, listed in the spec, cannot creep in). The gravity terms of the paper are a
-separate, destabilising diagonal ``K_g`` on the roll coordinates.
+retyped (its misprints, listed in docs/model.md §5, cannot creep in). The gravity terms of the
+paper are a separate, destabilising diagonal ``K_g`` on the roll coordinates.
 
 The matrices depend only on the parameters: build them once per parameter set
 (:func:`suspension_matrices`) and apply them as matrix products in the vector field.
@@ -55,7 +55,7 @@ def _unit(index: int) -> jax.Array:
 
 
 def suspension_elements(params: VehicleParams) -> list[tuple[str, jax.Array, jax.Array, jax.Array]]:
-    """The element table of spec `model.md` §4 as ``(name, B (17,), k, c)``.
+    """The element tables of docs/model.md §4 as ``(name, B (17,), k, c)``.
 
     ``B @ q`` is the element's deflection [m] (or [rad] for the anti-roll bar); ``k`` [N/m] and
     ``c`` [N s/m] are the constants of the element group (count times per-element constant).
@@ -91,7 +91,7 @@ def suspension_elements(params: VehicleParams) -> list[tuple[str, jax.Array, jax
             elements.append((f"primary lateral {j + 1}", b_prim, 2 * k.k_yb, 2 * c.c_yb))
             b_long = g.b_b * (e(ab) - e(aw))
             elements.append((f"primary longitudinal {j + 1}", b_long, 2 * k.k_xb, 2 * c.c_xb))
-            # Wheelset roll neglected in this deflection, as in the paper (spec model.md §4).
+            # Wheelset roll neglected in this deflection, as in the paper (docs/model.md §4).
             b_vert = g.b_b * e(rb)
             elements.append((f"primary vertical {j + 1}", b_vert, 2 * k.k_zb, 2 * c.c_zb))
     return elements
@@ -108,7 +108,7 @@ def gravity_stiffness(params: VehicleParams) -> jax.Array:
     """(17, 17) destabilising gravity stiffness on the roll coordinates (paper eqs. (5), (8)).
 
     ``-m_c g h_c`` on the carbody roll, ``-g (h12 m_c / 2 + h_b1 m_b)`` on each bogie roll with
-    ``h12 = h_b1 + h_b2`` (spec `model.md` §4).
+    ``h12 = h_b1 + h_b2`` (docs/model.md §4).
     """
     b, g = params.bodies, params.geometry
     h12 = g.h_b1 + g.h_b2
@@ -144,7 +144,7 @@ def suspension_matrices(params: VehicleParams) -> SuspensionMatrices:
     damping = rows.T @ (cs[:, None] * rows)
     # Moment of the primary vertical elements on wheelset j about x. Were the wheelset roll phi_w a
     # coordinate, the deflection would be b_b (roll_b - phi_w); its generalised force on phi_w is
-    # +k b_b (B q) (spec contact.md §3, the 2 b_b^2 (k_zb roll_b + c_zb droll_b) term).
+    # +k b_b (B q) (docs/contact.md §3, the 2 b_b^2 (k_zb roll_b + c_zb droll_b) term).
     g, k, c = params.geometry, params.springs, params.dampers
     roll_rows = jnp.stack(
         [g.b_b**2 * _unit(cv.I_ROLL_B[cv.BOGIE_OF_WHEELSET[j]]) for j in range(cv.N_WHEELSETS)]

@@ -2,7 +2,7 @@
 
 The alignment ``zeta(x)`` [m] is the lateral irregularity of the track centre line as a function
 of the distance ``x`` [m] along the track (positive towards wheel 1, see
-:mod:`railjax.model.conventions`). This module is the first stage of the pipeline (spec `track.md`):
+:mod:`railjax.model.conventions`). This module is the first stage of the pipeline (docs/track.md):
 
 * :func:`ore_b176_psd` and the unit converters: the target spectrum and its conventions (§1).
 * :func:`quality_sigma`, :func:`isolated_defect_max`: the UIC 518 / EN 14363 levels (§2).
@@ -26,18 +26,18 @@ m^2/(rad/m). Converters to per cycle/m, to mm^2, and to two-sided spectra are pr
 Design decisions (documented once here, tested in ``tests/test_track.py``):
 
 * Synthesis grid: the harmonics sit on the bins of an FFT at least twice as long as the track, so
-  the realisation does not repeat over the simulated length (spec §3 asks for a fine enough
+  the realisation does not repeat over the simulated length (docs/track.md §3: a fine enough
   frequency grid; the FFT period replaces the random frequency jitter).
 * Scaling domain: the *untapered* stationary realisation is scaled so that
   ``band_sigma`` of its stationary part (``x >= taper_m``) equals ``sigma`` exactly; the lead-in
   taper is applied afterwards. Hence ``band_sigma(track.stationary_values(), dx)`` is the level.
-* Lead-in taper (spec §4): the track is zero before ``x = 0`` and rises with the raised-cosine
-  window ``w(x) = (1 - cos(pi x / taper_m)) / 2`` over ``[0, taper_m]``; ``w`` and ``w'`` vanish
-  at 0 and ``w' = 0`` at ``taper_m``, so the tapered alignment is C^1 everywhere.
-* Interpolation (part of the model, spec §3): cubic Hermite on the node values and node slopes,
-  C^1 between and across nodes. Before ``x = 0`` value and slope are zero; beyond the last node the
-  value is held at the last node's value with zero slope (C^0 there, no step: make the track
-  longer than the run plus the car's 21.56 m wheelset spread).
+* Lead-in taper (docs/track.md §4): the track is zero before ``x = 0`` and rises with the
+  raised-cosine window ``w(x) = (1 - cos(pi x / taper_m)) / 2`` over ``[0, taper_m]``; ``w`` and
+  ``w'`` vanish at 0 and ``w' = 0`` at ``taper_m``, so the tapered alignment is C^1 everywhere.
+* Interpolation (part of the model, docs/track.md §3): cubic Hermite on the node values and node
+  slopes, C^1 between and across nodes. Before ``x = 0`` value and slope are zero; beyond the last
+  node the value is held at the last node's value with zero slope (C^0 there, no step: make the
+  track longer than the run plus the car's 21.56 m wheelset spread).
 * Step rule: ``dx <= lambda_min / 4`` (at least four grid steps per shortest synthesised
   wavelength; with the default 1 m this gives ``dx <= 0.25 m``).
 """
@@ -269,7 +269,7 @@ def _grid_sizes(length_m: float, dx_m: float) -> tuple[int, int]:
 
 
 def _taper(x, taper_m: float):
-    """Raised-cosine window and its derivative on (n,) distances [m] (C^1, spec §4)."""
+    """Raised-cosine window and its derivative on (n,) distances [m] (C^1, docs/track.md §4)."""
     if taper_m <= 0.0:
         return jnp.ones_like(x), jnp.zeros_like(x)
     s = jnp.clip(x / taper_m, 0.0, 1.0)
@@ -291,7 +291,7 @@ def sample_alignment(
     gaussian: bool = False,
     A: float = A_HIGH,
 ) -> Track:
-    """One alignment realisation with the ORE B176 spectrum, scaled to a D1 level (spec §3).
+    """One alignment realisation with the ORE B176 spectrum, scaled to a D1 level (docs/track.md).
 
     Harmonic synthesis ``zeta(x) = sum_k a_k cos(omega_k x + theta_k)`` with
     ``a_k = sqrt(2 S(omega_k) d_omega)`` on the bins ``omega_k = k d_omega`` of an FFT at least
@@ -395,10 +395,10 @@ def evaluate(track: Track, x):
 
     The model's alignment between grid nodes is the cubic Hermite polynomial through the node
     values and node slopes, so ``zeta`` is C^1 and the returned slope is the exact derivative of
-    the returned value (spec §3: ``d zeta/dx`` enters the wheelset roll rate). The node index is
-    found by arithmetic on the uniform grid (``floor(x/dx)``, clamped), not by a search.
+    the returned value (docs/track.md §3: ``d zeta/dx`` enters the wheelset roll rate). The node
+    index is found by arithmetic on the uniform grid (``floor(x/dx)``, clamped), not by a search.
 
-    * ``x < 0``: value and slope are 0 (paper eq. (1), spec §4).
+    * ``x < 0``: value and slope are 0 (paper eq. (1), docs/track.md §4).
     * ``x >= (n - 1) dx``: value held at the last node, slope 0 (no step; C^0 there).
 
     Safe inside a vector field: no NaN in values or gradients for any finite ``x``, also traced.

@@ -12,7 +12,7 @@ from railjax.common.errors import ConfigError, TrackError
 class TrackSpec:
     """How the tracks of a sweep are synthesised from seeds (static; see ``sample_alignment``).
 
-    The length is not part of the spec: it follows from the run (:attr:`RunPlan.track_length_m`).
+    The length is not part of a TrackSpec: it follows from the run (:attr:`RunPlan.track_length_m`).
     Each length is one number (stored as a float) and ``gaussian`` a bool, refused otherwise
     with a :class:`TrackError`; the values are checked against the run by :meth:`validate`.
 
@@ -32,7 +32,7 @@ class TrackSpec:
     gaussian: bool = False
 
     def __post_init__(self):
-        # The kind of each field, here: the spec is a static (hashed) argument of compiled
+        # The kind of each field, here: a TrackSpec is a static (hashed) argument of compiled
         # programs, so a list or an array in it would fail inside jit. The values' rules depend
         # on the run's length and lead-in: :meth:`validate`.
         for name in ("dx_m", "taper_m", "lambda_min_m", "lambda_max_m"):

@@ -1,6 +1,6 @@
 """The identification problem: the paper's observables as residuals of chosen unknowns.
 
-The paper (spec `reference-results.md`) states the car's parameters (spec `model.md` §4) but not
+The paper (docs/validation.md) states the car's parameters (docs/model.md §6) but not
 the wheel/rail geometry beyond ``r0`` and ``e0``, the floor height, nor how its track was
 synthesised beyond the quality level. What it does publish is a set of observables of one QN2
 realisation: Table 2 (max and rms of the floor lateral acceleration at three points, 100 and
@@ -29,8 +29,8 @@ a stated plausible range (:data:`UNKNOWNS`), to those observables.
 **Parametrisation**: each unknown ``p`` in its box ``[lo, hi]`` as ``log p = log lo + (log hi -
 log lo) sigmoid(z)`` (:class:`railjax.studies.tunable.Tunable`, the tuner's coordinates). Vehicle
 parameters go through :func:`railjax.model.params.with_values`; ``alignment_scale`` multiplies the
-D1 sigma of the quality level (the paper may have scaled another band or quantity to QN2: spec
-`reference-results.md`). The synthesised wavelength band is static in the track synthesis (FFT
+D1 sigma of the quality level (the paper may have scaled another band or quantity to QN2:
+docs/validation.md §4). The synthesised wavelength band is static in the track synthesis (FFT
 bins), so it is identified on a small grid around the gradient fit (``band_grid``): each band
 point is scored with the fitted continuous unknowns, the best one refitted.
 
@@ -123,7 +123,7 @@ UNKNOWNS: dict[str, Unknown] = {
     for u in (
         Unknown("conicity", 0.05, 0.40, "1",
                 "equivalent conicity of passenger-car wheels in service: 0.05 (new, well-"
-                "maintained) to 0.4 (hollow-worn); spec contact.md, EN 14363 reference "
+                "maintained) to 0.4 (hollow-worn); docs/contact.md section 1, EN 14363 reference "
                 "conicities"),
         Unknown("eps_gamma", 1.0, 15.0, "1",
                 "contact-angle parameter e0/(R_w - R_r) of a circular-arc wheel/rail pair for "
@@ -139,10 +139,11 @@ UNKNOWNS: dict[str, Unknown] = {
                 "it (preset geometry): depth 0.71 to 1.31 m below the centre of mass"),
         Unknown("alignment_scale", 0.3, 1.5, "1",
                 "factor on the D1 sigma of QN2: the paper may have scaled another band to it "
-                "(spec reference-results.md); for the ORE B176 shape the D1 sigma is 0.30 of the "
-                "0.5-200 m band's, 0.38 of 1-120 m's, 0.56 of 1-60 m's; up to 1.5 for a rough "
-                "realisation"),
-        Unknown("mu", 0.2, 0.45, "1", "wheel/rail friction, wet to dry rail (spec contact.md §4)"),
+                "(docs/validation.md section 4); for the ORE B176 shape the D1 sigma is 0.30 "
+                "of the 0.5-200 m band's, 0.38 of 1-120 m's, 0.56 of 1-60 m's; up to 1.5 for a "
+                "rough realisation"),
+        Unknown("mu", 0.2, 0.45, "1",
+                "wheel/rail friction, wet to dry rail (docs/contact.md section 4)"),
     )
 }  # fmt: skip
 """The unknowns :func:`identify` knows, with their plausible ranges (SI) and reasons."""
@@ -153,8 +154,8 @@ DEFAULT_UNKNOWNS = ("conicity", "eps_gamma", "wheel_transverse_radius", "h_floor
 
 TRACK_UNKNOWNS = tuple(TRACK_PARAMETERS)
 DEFAULT_BAND_GRID = ((1.0, 2.0, 3.0), (25.0, 60.0, 120.0))
-"""``(lambda_min_m values, lambda_max_m values)`` tried around the fit [m] (issue: 1-3 m and
-25-150 m)."""
+"""``(lambda_min_m values, lambda_max_m values)`` tried around the fit [m] (the band limits
+considered plausible: 1-3 m and 25-150 m)."""
 
 PAPER_TABLE2 = {
     "100": {"centre": {"max": 0.29, "rms": 0.08}, "front": {"max": 0.28, "rms": 0.10},
@@ -162,7 +163,7 @@ PAPER_TABLE2 = {
     "200": {"centre": {"max": 0.32, "rms": 0.09}, "front": {"max": 0.40, "rms": 0.14},
             "rear": {"max": 0.44, "rms": 0.12}},
 }  # fmt: skip
-"""Spec `reference-results.md`, the paper's Table 2, QN2 [m/s^2]."""
+"""The paper's Table 2, QN2 [m/s^2] (docs/validation.md §2)."""
 
 STATS = ("max", "rms")
 

@@ -2,7 +2,7 @@
 
 :func:`assess_sweep` takes a :class:`railjax.solve.sweep.SweepResult` that kept its series and
 gives, for every member (``[design...,] quality, speed, seed``), the quantities of
-:func:`railjax.analysis.series_assessment.assess_series` (spec `assessment.md` §2-§4) over the
+:func:`railjax.analysis.series_assessment.assess_series` (docs/assessment.md §2-§4) over the
 **evaluated stretch** (the samples marked ``evaluated`` in
 :func:`railjax.io.results.sweep_to_dataset`; the filters run from the start of the series, so their
 transients settle over the lead-in):

@@ -16,7 +16,7 @@ starting car); with box bounds ``[lo, hi]`` (SI, ``0 < lo < hi``)
 and :data:`DIVERGED_PENALTY` are in the units of the terms' values):
 
 * ``"rms_worst"``: the rms floor lateral acceleration at the worst of the three points
-  (centre, front, rear: spec `assessment.md` §1);
+  (centre, front, rear: docs/assessment.md §1);
 * ``"rms_points"``: the weighted sum of the three points' rms (``point_weights``);
 * ``"nmv_worst"``: the EN 12299 simplified mean comfort N_MV, lateral term only
   (as :func:`railjax.analysis.comfort.nmv_lateral`, Harrell-Davis 95th percentile of the 5 s rms

@@ -186,7 +186,7 @@ class StudyConfig:
         """D1-band sigma of each quality of the identified run [m].
 
         The level's sigma times ``alignment_scale``: the factor was fitted on QN2 and stands for
-        how the paper imposed a quality level (spec `reference-results.md`), so QN1 gets it too.
+        how the paper imposed a quality level (docs/validation.md §4), so QN1 gets it too.
         """
         sc = self.identified_track_scenario
         return tuple(sc.sigma_m(quality_sigma(q, VMAX_KMH)) for q in QUALITIES)

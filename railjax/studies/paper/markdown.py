@@ -226,9 +226,10 @@ def _md_assessment(report: dict) -> list[str]:
         else "No 95th percentile exceeds its limit."
     )
     out.append(
-        f"\n{verdict} The limits that the specification marks as still to be checked against "
-        "the standard (EN 14363's carbody-acceleration limits; and no pass/fail is read off the "
-        "comfort indices) are not applied: those quantities are reported as values only.\n"
+        f"\n{verdict} EN 14363's limits on carbody accelerations are not applied (their values "
+        "are still to be checked against the standard; docs/assessment.md §4), and no "
+        "pass/fail is read off the comfort indices: those quantities are reported as values "
+        "only.\n"
     )
     notes = report.get("assessment_notes") or []
     out += [f"- {n}" for n in notes]

@@ -90,8 +90,8 @@ PAPER_SOURCE = (
 )
 PAPER_CLAIM = "the vibration level is lower at the carbody centre than above the bogies"
 
-# The paper's text beside Table 2, QN2 at 200 km/h (spec `reference-results.md`, "The paper's
-# text"): observables the validation section compares both presets with.
+# The paper's text beside Table 2, QN2 at 200 km/h (docs/validation.md §3): observables the
+# validation section compares both presets with.
 PAPER_U_LIMIT_MM = 6.0
 """The paper: maximum lateral wheelset displacements below 6 mm at 200 km/h [mm]."""
 PAPER_HUNTING_HZ = 3.6

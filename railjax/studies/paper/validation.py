@@ -169,7 +169,7 @@ def _preset_block(
         "n_inside": int(sum(c["inside"] for c in comparison)),
         "wheelset_max_u_mm_200": u,
         # The paper's Fig. 4/5 statements on the seed medians (wheelsets 1, 2: front bogie;
-        # 1 and 3 lead): spec reference-results.md, "The paper's text".
+        # 1 and 3 lead): docs/validation.md §3, "The paper's text".
         "u_below_limit": bool(max(med) < PAPER_U_LIMIT_MM) if known else None,
         "u_p95_below_limit": bool(max(u["p95"]) < PAPER_U_LIMIT_MM) if None not in u["p95"]
         else None,
