@@ -496,7 +496,7 @@ def test_simulate_sigma_mm_is_labelled_as_run(capsys):
     runs = json.loads(out)["runs"]
     assert [r["quality"] for r in runs] == ["sigma=2mm"]
     assert runs[0]["sigma_mm"] == pytest.approx(2.0)
-    # Each member's status, as README says (--json carries the per-run status).
+    # Each member's status, as docs/cli.md says (--json carries the per-run status).
     assert len(runs[0]["status"]) == 2
     assert set(runs[0]["status"]) <= {"ok", "flange contact", "diverged"}
     assert "QN2" not in out
@@ -807,7 +807,7 @@ def test_feasible_jobs_pass_the_guard(params):
     from railjax.common import resources
     from railjax.solve.plan import RunConfig, make_plan
 
-    # railjax simulate's default and the README's long run without series (4 and 32 chunks).
+    # railjax simulate's default and docs/cli.md's long run without series (4 and 32 chunks).
     for cfg, n in [(RunConfig(length_m=1000.0, save_rate_hz=100.0, assess=True), 32),
                    (RunConfig(length_m=10_000.0, assess=True), 128)]:  # fmt: skip
         plan = make_plan(cfg, params, [100.0, 200.0])

@@ -1,8 +1,8 @@
 """The public differentiable core: no hidden retraces, vmap = loop, RK4's order, bounded memory.
 
-Every claim README makes about the core goes through public functions here: ``integrate``,
+Every claim docs/api.md makes about the core goes through public functions here: ``integrate``,
 ``simulate``, ``sweep``, ``simulate_adaptive``, ``modes`` and ``rk4_step``. The gradient of a
-Monte Carlo objective against finite differences is README's own snippet (``test_readme.py``).
+Monte Carlo objective against finite differences is docs/api.md's own snippet (``test_readme.py``).
 """
 
 import json

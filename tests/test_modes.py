@@ -63,12 +63,12 @@ def test_reference_car_modes(ref):
     ms = res.mode_sets[1]
     body = [f for f, d in zip(ms.frequency_hz, ms.dominant, strict=True) if d.startswith("carbody")]
     assert len(body) >= 3 and 0.3 < min(body) < 2.0
-    # README (what the identification found) states the carbody lines at 200 km/h (`railjax
+    # docs/api.md (what the identification found) states the carbody lines at 200 km/h (`railjax
     # paper`'s modal analysis) to three decimals: 0.458, 0.777, 1.202 Hz, the same for both
     # presets. The tolerance 5e-4 Hz is that rounding. Measured: the identified preset 0.4579,
     # 0.7775, 1.2016 Hz; the as-read one 0.4580, 0.7773 and 1.2007 Hz, whose upper sway rounds
-    # to 1.201: README's 1.202 is the identified preset's, and the two presets' lines agree to
-    # 1e-3 Hz (README: "do not depend on the unknowns"), which is what is asserted for the
+    # to 1.201: docs/api.md's 1.202 is the identified preset's, and the two presets' lines agree to
+    # 1e-3 Hz (docs/api.md: "do not depend on the unknowns"), which is what is asserted for the
     # as-read car's upper sway.
     readme = {"carbody lower sway": 0.458, "carbody yaw": 0.777, "carbody upper sway": 1.202}
     identified = modes_mod.modes_vs_speed(railjax.load_preset("dumitriu2016-identified"), speeds)

@@ -1,4 +1,5 @@
-"""README's gradient snippet runs as printed: Monte Carlo gradient vs central differences (1e-5)."""
+"""The gradient snippet of docs/api.md ("The differentiable core", moved there from README) runs as
+printed: Monte Carlo gradient vs central differences (1e-5)."""
 
 import re
 from pathlib import Path
@@ -6,22 +7,24 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-README = Path(__file__).resolve().parent.parent / "README.md"
+ROOT = Path(__file__).resolve().parent.parent
+README = ROOT / "README.md"
+API_DOC = ROOT / "docs" / "api.md"  # the Python API guide, where the snippet lives
 
 
-def _block_after(heading: str) -> str:
-    text = README.read_text()
+def _block_after(heading: str, path: Path = README) -> str:
+    text = path.read_text()
     section = text[text.index(heading) :]
     return re.search(r"```python\n(.*?)```", section, re.S).group(1)
 
 
 @pytest.mark.slow
 def test_readme_gradient_snippet_runs_and_matches_finite_differences():
-    code = _block_after("### The differentiable core")
-    # The snippet the README shows: a user's reduction through the facade's member_objective.
+    code = _block_after("### The differentiable core", API_DOC)
+    # The snippet docs/api.md shows: a user's reduction through the facade's member_objective.
     assert "railjax.member_objective" in code and "value_and_grad" in code
     namespace: dict = {}
-    exec(compile(code, str(README), "exec"), namespace)  # noqa: S102 (its assert: g vs FD 1e-5)
+    exec(compile(code, str(API_DOC), "exec"), namespace)  # noqa: S102 (its assert: g vs FD 1e-5)
     g, objective, z, members = (namespace[k] for k in ("g", "objective", "z", "members"))
     assert np.all(np.asarray(g) != 0.0)
     fd = np.asarray(namespace["fd"], dtype=float)

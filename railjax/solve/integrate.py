@@ -387,7 +387,7 @@ def integrate(
         ((3,), True)
 
         ``jax.grad`` of a function of ``metrics`` with respect to the parameters works the same
-        way (see README, "The differentiable core").
+        way (see docs/api.md, "The differentiable core").
     """
     speed = kmh_to_ms(jnp.asarray(speed_kmh, dtype=jnp.float64))
     y0 = jnp.zeros(cv.N_STATE) if y0 is None else jnp.asarray(y0, dtype=jnp.float64)

@@ -6,7 +6,7 @@ pure core under exactly one ``jit`` and returns numpy arrays. The core is public
 * :func:`railjax.solve.integrate.integrate`: one member, ``(plan, model, track, speed_kmh, y0)``;
 * :func:`sweep_members`: a batch of members whose tracks are synthesised from seeds inside the
   computation, ``(plan, spec, model, seeds, sigmas_m, speeds_kmh)``; ``jax.grad`` of a Monte
-  Carlo objective goes through it (see README, "Gradients").
+  Carlo objective goes through it (see docs/api.md, "The differentiable core").
 
 A sweep runs quality x speed x seed members in chunks of ``chunk_size`` through one compiled
 chunk function; on a host with several XLA devices (``railjax.configure(host_devices="all")``)
