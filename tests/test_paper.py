@@ -308,6 +308,20 @@ def test_cli_json(tmp_path, capsys, study):
     assert "dumitriu2016 and dumitriu2016-identified (validation)" in captured.err
 
 
+def test_cli_summary_is_short_and_names_the_files(study):
+    from railjax.cli.paper import summary_text
+
+    _, report = study
+    text = summary_text(report, paper.StudyConfig.make(small=True))
+    assert len(text.splitlines()) < 20  # the report itself is in report.md
+    assert all(str(path) in text for path in report["files"].values())
+    for quality in ("QN1", "QN2"):
+        for speed in ("100", "200"):
+            cell = report["acceleration"][quality][speed]["centre"]
+            assert f"max {cell['max']['median']:.3f}, rms {cell['rms']['median']:.3f}" in text
+    assert f"linear critical speed {report['critical_mode']['speed_kmh']:.1f} km/h" in text
+
+
 @pytest.mark.parametrize(
     "argv",
     [["--preset", "dumitriu2016"], ["--no-identified"], ["--set", "mu=0.35"]],

@@ -175,6 +175,10 @@ def test_netcdf_round_trip(tmp_path, params):
     # Saving what was loaded gives the same file contents again.
     again = load_dataset(save_dataset(back, tmp_path / "again.nc"))
     xr.testing.assert_identical(again.drop_attrs(), back.drop_attrs())
+    # Written compressed (lossless deflate): the series arrays are stored gzip'ed.
+    with xr.open_dataset(path, engine="h5netcdf") as raw:
+        assert raw["acc"].encoding.get("compression") == "gzip" or raw["acc"].encoding.get("zlib")
+        assert raw["acc"].encoding.get("shuffle")
 
 
 def test_json_attrs_encoded_on_disk(tmp_path):

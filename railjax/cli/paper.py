@@ -179,5 +179,30 @@ def run(args) -> int:
     if args.json:
         print_json(report)
     else:
-        print(Path(report["files"]["report_md"]).read_text(), end="")
+        print(summary_text(report, cfg))
     return 0
+
+
+def summary_text(report: dict, cfg) -> str:
+    """A few lines for the terminal: the headline numbers and the files (the report is a file)."""
+    acc = report["acceleration"]
+    lines = [
+        f"railjax paper: {cfg.preset}, {cfg.n_seeds} track realisations x {cfg.length_m:g} m per "
+        "cell; median over them of the carbody-centre floor acceleration [m/s^2]:",
+    ]
+    for quality, by_speed in acc.items():
+        for speed, points in by_speed.items():
+            centre = points["centre"]
+            lines.append(f"  {quality} {speed:>3} km/h: max {centre['max']['median']:.3f}, "
+                         f"rms {centre['rms']['median']:.3f}")  # fmt: skip
+    crit = report.get("critical_mode") or {}
+    if crit.get("found"):
+        lines.append(f"linear critical speed {crit['speed_kmh']:.1f} km/h ({crit['mode']}, "
+                     f"{crit['frequency_hz']:.2f} Hz)")  # fmt: skip
+    lines.append("files:")
+    for path in report["files"].values():
+        p = Path(path)
+        size = p.stat().st_size if p.is_file() else 0
+        lines.append(f"  {p} ({size / 1e6:.1f} MB)" if size >= 1e5 else f"  {p}")
+    lines.append(f"the full report: {report['files']['report_md']}")
+    return "\n".join(lines)

@@ -484,7 +484,7 @@ def _decode_attrs(attrs: dict) -> dict:
 
 
 def save_dataset(ds: xr.Dataset, path: str | os.PathLike) -> Path:
-    """Write ``ds`` as netCDF-4 (h5netcdf engine), atomically.
+    """Write ``ds`` as netCDF-4 (h5netcdf engine), compressed (lossless) and atomically.
 
     The file is written to ``.NAME.PID.tmp`` in the target directory, flushed to disk and then
     renamed over ``path`` (:func:`railjax.common.safeio.atomic_path`), so a reader never sees a
@@ -503,8 +503,16 @@ def save_dataset(ds: xr.Dataset, path: str | os.PathLike) -> Path:
     out.attrs = _encode_attrs(ds.attrs)
     for name in out.variables:
         out[name].attrs = _encode_attrs(ds[name].attrs)
+    # Lossless deflate with byte shuffling on every numeric array: about 16 % smaller for the
+    # paper study's series (92 -> 77 MB; float64 signals leave little to squeeze), level 1
+    # because higher levels gained under 1 % at the same data for more time.
+    encoding = {
+        name: {"zlib": True, "complevel": 1, "shuffle": True}
+        for name, var in out.variables.items()
+        if var.ndim > 0 and var.dtype.kind in "fiub"
+    }
     with safeio.atomic_path(path) as tmp:
-        out.to_netcdf(tmp, engine="h5netcdf")
+        out.to_netcdf(tmp, engine="h5netcdf", encoding=encoding)
     return path
 
 
