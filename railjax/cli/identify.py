@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 from pathlib import Path
 
 from railjax.cli.common import (
@@ -101,7 +100,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     )  # fmt: skip
     add_memory_argument(p)
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    p.add_argument(
+        "--no-progress",
+        action="store_true",
+        help="no progress on stderr (default: a bar on a terminal, a line every 30 s in a log)",
+    )
     p.set_defaults(run=run)
     return p
 
@@ -170,7 +173,7 @@ def run(args) -> int:
         if note:
             log(note)
         result = identify(params, args.params, band_grid=grid, iterations=args.iterations,
-                          progress=not args.no_progress and sys.stderr.isatty(), log=log,
+                          progress=not args.no_progress, log=log,
                           **settings)  # fmt: skip
     except (ConfigError, ParameterError, TrackError) as exc:
         raise CliError(str(exc)) from None

@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import sys
 from pathlib import Path
 
 from railjax.cli.common import (
@@ -145,7 +144,7 @@ def run(args) -> int:
             params=params,
             preset=args.preset,
             sensitivity=not args.no_sensitivity,
-            progress=sys.stderr.isatty(),
+            progress=True,  # a bar on a terminal, lines every 30 s in a log
             small=small,
             figures=not args.no_figures,
             checkpoint=checkpoint_dir(args.out) if args.checkpoint or args.resume else None,

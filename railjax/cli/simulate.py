@@ -164,7 +164,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     )  # fmt: skip
     add_distributed_arguments(p)
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    p.add_argument(
+        "--no-progress",
+        action="store_true",
+        help="no progress on stderr (default: a bar on a terminal, a line every 30 s in a log)",
+    )
     p.set_defaults(run=run)
     return p
 
@@ -369,7 +373,7 @@ def run(args) -> int:
             vary=vary,
             config=config,
             chunk_size=args.chunk_size,
-            progress=not args.no_progress and sys.stderr.isatty(),
+            progress=not args.no_progress,
             checkpoint=ckpt,
             keep_checkpoint=True,
         )

@@ -54,6 +54,7 @@ import dataclasses
 import math
 import numbers
 import os
+import sys
 
 from railjax.common.errors import ConfigError, ResourceError
 
@@ -467,12 +468,18 @@ def _memory_source(limit: float) -> str:
     return f"{DEFAULT_MEMORY_FRACTION:g} of this machine's {_gb(phys)}; change it with {how}"
 
 
+LONG_JOB_S = 30.0
+"""Estimated integration time [s] from which a command-line job prints its estimate first."""
+
+
 def check(est: Estimate, hint: str | None = None, work_hint: str | None = None) -> Estimate:
     """Raise :class:`ResourceError` if ``est`` exceeds a limit; return it otherwise.
 
     The message is one line: the estimate (with its largest parts), the limit and where it
     comes from, then what to change: ``hint`` for memory (default: :func:`default_hint`),
-    ``work_hint`` for the total work (default: fewer members or a shorter length).
+    ``work_hint`` for the total work (default: fewer members or a shorter length). Inside the
+    command line (:func:`limits` with ``cli=True``) a job estimated at :data:`LONG_JOB_S` or more
+    of integration prints the estimate on stderr first.
     """
     limit = memory_limit_bytes()
     if limit is not None and est.bytes > limit:
@@ -508,6 +515,16 @@ def check(est: Estimate, hint: str | None = None, work_hint: str | None = None) 
                     "use fewer --seeds or a shorter --length-m",
                 )
             )
+        )
+    if _limits["cli"] and run_time_s(est.total_steps) >= LONG_JOB_S:
+        # A long command-line job says up front what it will take (its progress follows).
+        memory = "" if limit is None else f" of the limit {_gb(limit)}"
+        print(
+            f"railjax: {est.what}: about {_gb(est.bytes)}{memory} of memory, "
+            f"{est.total_steps:.3g} trajectory-steps, about "
+            f"{_duration(run_time_s(est.total_steps))} of integration on {cores} cores",
+            file=sys.stderr,
+            flush=True,
         )
     return est
 

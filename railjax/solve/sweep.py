@@ -29,6 +29,7 @@ from railjax.common import resources
 from railjax.common.checks import check_count, check_flag, check_number, check_numbers, check_seeds
 from railjax.common.errors import ConfigError
 from railjax.common.precision import require_float64
+from railjax.common.progress import check_progress
 from railjax.common.units import check_speeds_kmh
 from railjax.model.dynamics import prepare
 from railjax.model.params import VehicleParams, check_one_car
@@ -190,7 +191,7 @@ def sweep(
     config: RunConfig | None = None,
     track: TrackSpec = TrackSpec(),
     chunk_size: int | None = None,
-    progress: bool = False,
+    progress: bool | None = None,
     group_speeds: bool | None = None,
     checkpoint: str | os.PathLike | None = None,
     keep_checkpoint: bool = False,
@@ -222,7 +223,9 @@ def sweep(
             ``progress``). ``None``: :func:`default_chunk_size` for each speed group (up to
             :data:`DEFAULT_CHUNK_SIZE`, fewer where series or long tracks would take more
             than :data:`CHUNK_MEMORY_BYTES`).
-        progress: show a progress bar on stderr.
+        progress: progress of the chunks: ``None`` (default) a bar on stderr when it is a
+            terminal, nothing otherwise; ``True`` the bar, or a line every 30 s in a log;
+            ``False`` none (:mod:`railjax.common.progress`).
         group_speeds: run the speeds in groups with their own (larger) steps and programs
             (:func:`speed_groups`): ``None`` when the saved steps pay for the extra
             compilation, ``True`` one group per distinct default step, ``False`` one program
@@ -350,7 +353,7 @@ def _check_run_switches(chunk_size, progress, keep_checkpoint, group_speeds, dis
     """:func:`sweep`'s switches checked: ``(chunk_size, progress, keep_checkpoint, distribute)``."""
     if chunk_size is not None:
         chunk_size = check_count("chunk_size", chunk_size)
-    progress = check_flag(progress, "progress")
+    progress = check_progress(progress)
     keep_checkpoint = check_flag(keep_checkpoint, "keep_checkpoint")
     for name, flag in (("group_speeds", group_speeds), ("distribute", distribute)):
         if flag not in (None, True, False):

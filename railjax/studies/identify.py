@@ -19,9 +19,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from railjax.common.checks import check_count, check_flag, check_numbers, describe
+from railjax.common.checks import check_count, check_numbers, describe
 from railjax.common.errors import ConfigError
-from railjax.common.progress import progress_bar
+from railjax.common.progress import check_progress, progress_bar
 from railjax.model.params import (
     UNITS,
     VehicleParams,
@@ -224,7 +224,13 @@ def identifiability(jacobian, names) -> dict:
 
 
 def _lm(
-    problem: IdentifyProblem, z0, *, iterations: int, progress: bool, tol: float = 1e-4, say=None
+    problem: IdentifyProblem,
+    z0,
+    *,
+    iterations: int,
+    progress: bool | None,
+    tol: float = 1e-4,
+    say=None,
 ):
     """Levenberg-Marquardt from ``z0``; returns ``(z, r, aux, J_z, history)``."""
     z = np.asarray(z0, dtype=float)
@@ -315,7 +321,7 @@ def identify(
     settings: IdentifySettings | None = None,
     band_grid: tuple[Sequence[float], Sequence[float]] | None = None,
     iterations: int = 15,
-    progress: bool = False,
+    progress: bool | None = None,
     log=None,
     **changes,
 ) -> IdentifyResult:
@@ -331,7 +337,7 @@ def identify(
             unknowns after the first fit; the best point is refitted. ``None``: the band of
             the settings' ``track`` only (no grid).
         iterations: Levenberg-Marquardt iterations per fit (at most).
-        progress: progress bars on stderr.
+        progress: progress over the iterations on stderr, as for :func:`railjax.sweep`.
         log: ``callable(str)`` for progress lines (e.g. ``print`` to stderr), or ``None``.
         **changes: fields of the settings to change, e.g. ``n_seeds=4, length_m=300.0``.
 
@@ -348,7 +354,7 @@ def identify(
     config = RunConfig(length_m=settings.length_m, lead_in_m=settings.lead_in_m,
                        options=settings.options)  # fmt: skip
     band_grid = check_band_grid(band_grid, track, config.length_m, config.lead_in_m)
-    progress = check_flag(progress, "progress")
+    progress = check_progress(progress)
     say = log or (lambda _m: None)
     problem = identification_problem(params, settings=settings)
     z0 = problem.tunable.z0()

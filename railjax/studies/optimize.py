@@ -123,7 +123,7 @@ def minimise(
     optimizer: str = "adam",
     learning_rate: float = 0.1,
     patience: int | None = 10,
-    progress: bool = False,
+    progress: bool | None = None,
     desc: str = "optimise",
 ) -> Minimisation:
     """Run ``steps`` optimiser steps from ``z0``; record both objectives at every step.
@@ -140,7 +140,7 @@ def minimise(
         learning_rate: its learning rate.
         patience: stop after this many steps without a better (held-out) objective; ``None``
             never stops early.
-        progress: a progress bar over the steps on stderr.
+        progress: progress over the steps on stderr, as for :func:`railjax.sweep`.
         desc: the progress bar's label.
 
     Raises:

@@ -74,6 +74,7 @@ from railjax.analysis import critical_speed as _modes
 from railjax.common.checks import check_count, check_flag
 from railjax.common.errors import ConfigError
 from railjax.common.precision import require_float64
+from railjax.common.progress import check_progress
 from railjax.model.params import (
     UNITS,
     VehicleParams,
@@ -195,7 +196,7 @@ def tune(
     patience: int | None = 10,
     gradient_mode: str = "auto",
     check: bool = False,
-    progress: bool = False,
+    progress: bool | None = None,
 ) -> TuneResult:
     """Minimise the training objective; return the step with the best held-out objective.
 
@@ -214,7 +215,7 @@ def tune(
         patience: early-stopping patience in steps (``None``: never).
         gradient_mode: ``"auto"``, ``"forward"`` or ``"reverse"`` (see the module docstring).
         check: run :func:`check_gradient` at the start.
-        progress: a progress bar over the steps on stderr.
+        progress: progress over the steps on stderr, as for :func:`railjax.sweep`.
     """
     require_float64()
     if not isinstance(problem, TuningProblem):
@@ -222,7 +223,7 @@ def tune(
             f"problem must be a TuningProblem (railjax.tuning_problem(params, ...)), got "
             f"{type(problem).__name__}"
         )
-    check, progress = check_flag(check, "check"), check_flag(progress, "progress")
+    check, progress = check_flag(check, "check"), check_progress(progress)
     mode = problem._mode(gradient_mode)
     # Bad settings fail before any compilation.
     make_optimizer(optimizer, learning_rate)

@@ -62,7 +62,8 @@ class StudyConfig:
         params: vehicle parameters (the unmodified preset by default).
         preset: name or file the parameters came from (for the report).
         sensitivity: also run the sensitivity variants.
-        progress: stage lines and progress bars on stderr.
+        progress: stage lines and progress on stderr (``None``: when stderr is a terminal;
+            ``True``: also lines every 30 s in a log).
         small: test size (sets the sensitivity seeds too).
         figures: write the PNG figures.
         checkpoint: directory that keeps the finished chunks of every sweep of the study (one
@@ -84,7 +85,7 @@ class StudyConfig:
     params: VehicleParams = dataclasses.field(repr=False, compare=False)
     preset: str = PRESET
     sensitivity: bool = True
-    progress: bool = False
+    progress: bool | None = None
     small: bool = False
     figures: bool = True
     checkpoint: Path | None = None
@@ -106,7 +107,7 @@ class StudyConfig:
         params: VehicleParams | None = None,
         preset: str = PRESET,
         sensitivity: bool = True,
-        progress: bool = False,
+        progress: bool | None = None,
         small: bool = False,
         figures: bool = True,
         checkpoint: str | os.PathLike | None = None,
@@ -223,8 +224,8 @@ class StudyConfig:
             self.checkpoint.rmdir()
 
     def log(self, message: str) -> None:
-        """A stage line on stderr (only with ``progress``)."""
-        if self.progress:
+        """A stage line on stderr (with ``progress``; ``None``: when stderr is a terminal)."""
+        if self.progress or (self.progress is None and sys.stderr.isatty()):
             print(message, file=sys.stderr, flush=True)
 
 
