@@ -63,12 +63,12 @@ def test_reference_car_modes(ref):
     ms = res.mode_sets[1]
     body = [f for f, d in zip(ms.frequency_hz, ms.dominant, strict=True) if d.startswith("carbody")]
     assert len(body) >= 3 and 0.3 < min(body) < 2.0
-    # README (what the identification found) states the carbody lines at 200 km/h (`railjax
+    # docs/api.md (what the identification found) states the carbody lines at 200 km/h (`railjax
     # paper`'s modal analysis) to three decimals: 0.458, 0.777, 1.202 Hz, the same for both
     # presets. The tolerance 5e-4 Hz is that rounding. Measured: the identified preset 0.4579,
     # 0.7775, 1.2016 Hz; the as-read one 0.4580, 0.7773 and 1.2007 Hz, whose upper sway rounds
-    # to 1.201: README's 1.202 is the identified preset's, and the two presets' lines agree to
-    # 1e-3 Hz (README: "do not depend on the unknowns"), which is what is asserted for the
+    # to 1.201: docs/api.md's 1.202 is the identified preset's, and the two presets' lines agree to
+    # 1e-3 Hz (docs/api.md: "do not depend on the unknowns"), which is what is asserted for the
     # as-read car's upper sway.
     readme = {"carbody lower sway": 0.458, "carbody yaw": 0.777, "carbody upper sway": 1.202}
     identified = modes_mod.modes_vs_speed(railjax.load_preset("dumitriu2016-identified"), speeds)
@@ -115,7 +115,7 @@ def test_klingel_wavelength_of_free_wheelset(ref, roll_coeff):
     speed_kmh = 18.0  # low speed: inertia and gyroscopic terms small against the creep forces
     ms = modes_mod.modes(p, speed_kmh)
     wavelength = kmh_to_ms(speed_kmh) / _kinematic_frequency(ms)
-    # Spec contact.md §1: 1 %; the finite creep coefficients leave about 0.01 % here.
+    # docs/contact.md §1, to 1 %; the finite creep coefficients leave about 0.01 % here.
     assert wavelength == pytest.approx(want, rel=1e-2)
     if roll_coeff:
         # The roll-rate term makes the wave 5.9 % longer: the test tells it from Klingel's L_w.
@@ -138,7 +138,7 @@ def test_kinematic_wavelength_of_rigid_bogie(ref):
     f22_over_f11 = float(patch.c22 / patch.c11)
     l_w = 2 * math.pi * math.sqrt(r0 * e0 / lam)
     # Quasi-static rigid bogie: lateral creep vanishes, yaw balance f11 e0 (e0 dyaw/V + lam y/r0)
-    # + f22 a_b^2 dyaw/V = 0, so L_t = L_w sqrt(1 + (f22/f11) (a_b/e0)^2); the spec's
+    # + f22 a_b^2 dyaw/V = 0, so L_t = L_w sqrt(1 + (f22/f11) (a_b/e0)^2); the textbook
     # L_w sqrt(1 + (a_b/e0)^2) is the f11 = f22 case.
     want = l_w * math.sqrt(1 + f22_over_f11 * (a_b / e0) ** 2)
     speed_kmh = 18.0
@@ -267,6 +267,36 @@ def test_sway_labels_follow_the_roll_centre():
         assert (depth > 0) == (rec["dominant"] == "carbody lower sway"), rec
         checked += 1
     assert checked == 2
+
+
+def test_pair_labels_say_in_phase_or_anti_phase_from_the_eigenvectors():
+    # The car is symmetric fore and aft: its bogie and wheelset modes come in near pairs, one
+    # with the front and rear members in phase, one in anti-phase. Checked against eig's vectors.
+    from railjax.analysis.modes import modes
+    from railjax.model.linearise import linearise
+
+    params = railjax.load_preset()
+    a = np.asarray(linearise(params, 200.0))
+    lam, vec = np.linalg.eig(a)
+    ms = modes(params, 200.0)
+    members = {}
+    for f, label in zip(ms.frequency_hz, ms.dominant, strict=True):
+        if not label.startswith(("bogie", "wheelset")):
+            continue
+        body_kind, member = label.split(", ")
+        assert member in ("in phase", "anti-phase", "front", "rear"), label
+        k = np.argmin(np.abs(lam.imag / (2 * np.pi) - f) + (lam.imag <= 0))
+        v = vec[cv.N_Q : 2 * cv.N_Q, k]  # velocities
+        pair = {"bogie lateral": cv.I_Y_B, "bogie roll": cv.I_ROLL_B, "bogie yaw": cv.I_YAW_B,
+                "wheelset lateral": cv.I_Y_W, "wheelset yaw": cv.I_YAW_W}[body_kind]  # fmt: skip
+        half = len(pair) // 2
+        corr = np.real(np.vdot(v[list(pair[half:])], v[list(pair[:half])]))
+        if member in ("in phase", "anti-phase"):
+            assert (corr > 0) == (member == "in phase"), (f, label, corr)
+        members.setdefault((body_kind, round(f, 1)), set()).add(member)
+    # The 4.4 Hz bogie lateral pair and the wheelset yaw pairs: one of each.
+    assert members[("bogie lateral", 4.4)] == {"in phase", "anti-phase"}
+    assert sum(m == {"in phase", "anti-phase"} for m in members.values()) >= 4
 
 
 def test_campbell_diagram(ref):
