@@ -173,7 +173,7 @@ def _write_track(path: Path, tr) -> None:
     log(f"wrote {path}")
 
 
-def _write_plot(path: Path, tr, sigma_m: float) -> None:
+def _write_plot(path: Path, tr, sigma_m: float, title: str) -> None:
     """The two-panel figure of the alignment (see :func:`railjax.io.plotting.plot_alignment`)."""
     import matplotlib
 
@@ -183,8 +183,19 @@ def _write_plot(path: Path, tr, sigma_m: float) -> None:
     from railjax.io.plotting import plot_alignment
 
     fig, axes = plt.subplots(2, 1, figsize=(8, 7), layout="constrained")
-    plot_alignment(tr, sigma_m=sigma_m, axes=axes)
+    plot_alignment(tr, sigma_m=sigma_m, axes=axes, title=title)
     save_figure(fig, path)
+
+
+def plot_title(args, quality: str | None, length_m: float) -> str:
+    """What the figure shows: the level and its speed class, or the file; the seed; the length."""
+    if args.from_csv is not None:
+        return f"measured alignment {args.from_csv.name}, {length_m:g} m"
+    if args.sigma_mm is not None:
+        level = f"D1 std {args.sigma_mm:g} mm"
+    else:
+        level = f"{quality} (UIC 518) for a maximum speed of {args.vmax_kmh:g} km/h"
+    return f"{level}, seed {args.seed}, {length_m:g} m"
 
 
 def run(args) -> int:
@@ -205,7 +216,8 @@ def run(args) -> int:
 
     # The figure first: one that fails leaves no track file behind.
     if args.plot is not None:
-        _write_plot(args.plot, tr, sigma if sigma is not None else sigma_d1_mm * 1e-3)
+        _write_plot(args.plot, tr, sigma if sigma is not None else sigma_d1_mm * 1e-3,
+                    plot_title(args, quality, length_m))  # fmt: skip
     if args.out is not None:
         _write_track(args.out, tr)
 

@@ -44,7 +44,7 @@ from railjax.analysis import spectra
 from railjax.io.figure_base import POINT_LABELS, new_axes, save_and_close
 from railjax.io.study_plots import plot_parameter_study
 from railjax.model import spectrum
-from railjax.model.track import welch_psd
+from railjax.model.track import band_pass, welch_psd
 
 
 def plot_wheelset_displacement(distance_m, u_m, *, clearance_m: float | None = None, ax=None):
@@ -122,6 +122,10 @@ def plot_max_displacement(u_max_m, *, clearance_m: float | None = None, ax=None)
     return ax
 
 
+PEAK_LABEL_SPACING = 0.12
+"""Least spacing of two peak labels, as ``|ln(f1 / f2)|`` (12 %: apart on a log axis)."""
+
+
 def plot_spectrum(
     f_hz,
     psd,
@@ -147,18 +151,45 @@ def plot_spectrum(
     g = np.asarray(psd, dtype=float)
     sel = (f >= band_hz[0]) & (f <= band_hz[1])
     peaks = spectra.find_peaks(f, g, band_hz=band_hz, k=n_peaks)
+    labelled: dict[float, tuple[float, str]] = {}  # frequency -> (highest level, colour)
     for i, label in enumerate(POINT_LABELS):
         (line,) = ax.semilogy(f[sel], g[i, sel], lw=0.9, label=label)
         ok = np.isfinite(peaks.frequency[i])
         ax.plot(peaks.frequency[i, ok], peaks.level[i, ok], "v", color=line.get_color(), ms=5)
         for fr, lv in zip(peaks.frequency[i, ok], peaks.level[i, ok], strict=True):
-            ax.annotate(f"{fr:.2f}", (fr, lv), textcoords="offset points", xytext=(3, 4),
-                        fontsize="x-small", color=line.get_color())  # fmt: skip
+            key = round(float(fr), 2)
+            if key not in labelled or lv > labelled[key][0]:
+                labelled[key] = (float(lv), line.get_color())
+    # One value per peak (two points often peak in the same or the next bin), the highest of
+    # any within PEAK_LABEL_SPACING of each other, above its marker.
+    shown: list[float] = []
+    for fr, (lv, color) in sorted(labelled.items(), key=lambda kv: -kv[1][0]):
+        if any(abs(math.log(fr / other)) < PEAK_LABEL_SPACING for other in shown):
+            continue
+        shown.append(fr)
+        ax.annotate(f"{fr:.2f}", (fr, lv), textcoords="offset points", xytext=(0, 6),
+                    ha="center", fontsize="x-small", color=color)  # fmt: skip
     ax.set_xlim(*band_hz)
     ax.set_xlabel("frequency [Hz]")
     ax.set_ylabel("PSD of lateral acceleration [(m/s²)²/Hz]")
     ax.legend(loc="upper right", fontsize="small")
     return ax
+
+
+FREQUENCY_TICKS_HZ = (0.1, 0.2, 0.3, 0.5, 1, 2, 3, 5, 10, 20, 30, 50, 100)
+"""Tick marks of a logarithmic frequency axis (written as plain numbers)."""
+
+
+def log_frequency_axis(ax, band_hz: tuple[float, float]) -> None:
+    """A logarithmic frequency axis over ``band_hz`` [Hz] with readable ticks (0.5, 1, 2, ...)."""
+    from matplotlib.ticker import FixedLocator, NullLocator, StrMethodFormatter
+
+    ax.set_xscale("log")
+    ax.set_xlim(*band_hz)
+    ticks = [t for t in FREQUENCY_TICKS_HZ if band_hz[0] <= t <= band_hz[1]]
+    ax.xaxis.set_major_locator(FixedLocator(ticks))
+    ax.xaxis.set_major_formatter(StrMethodFormatter("{x:g}"))
+    ax.xaxis.set_minor_locator(NullLocator())
 
 
 def plot_continuous_comfort(time_s, cc_y, *, ax=None):
@@ -349,17 +380,28 @@ def plot_sweep(result, outdir, *, params=None) -> list[Path]:
     return written
 
 
-def plot_alignment(track, *, sigma_m: float | None = None, A: float = spectrum.A_HIGH, axes=None):
-    """Two panels: the alignment [mm] against distance [m]; its Welch PSD against the target.
+def plot_alignment(
+    track,
+    *,
+    sigma_m: float | None = None,
+    A: float = spectrum.A_HIGH,
+    axes=None,
+    title: str | None = None,
+):
+    """Two panels: the alignment [mm] and its D1 part against distance; its PSD against the target.
 
-    The target is the ORE B176 shape scaled to ``sigma_m`` in D1 (``S sigma^2 / band_variance``),
-    or at level ``A`` when ``sigma_m`` is None; both one-sided, m^2/(rad/m), log-log.
+    The top panel shows the alignment as synthesised (or measured) and its D1-band part (3-25 m,
+    the band the quality levels are defined on). The bottom one shows its Welch PSD against the
+    target, the ORE B176 shape scaled to ``sigma_m`` in D1 (``S sigma^2 / band_variance``), or at
+    level ``A`` when ``sigma_m`` is None; both one-sided, m^2/(rad/m), log-log, with the
+    wavelength [m] on the top axis.
 
     Args:
         track: one (unbatched) :class:`railjax.model.track.Track`.
         sigma_m: D1 level [m] the target PSD is scaled to.
         A: ORE B176 constant [m rad] used when ``sigma_m`` is None.
         axes: a pair of matplotlib Axes, or None to make a new figure.
+        title: the figure's subject (quality, speed class, seed...), default "track alignment".
 
     Returns:
         The two Axes.
@@ -372,10 +414,16 @@ def plot_alignment(track, *, sigma_m: float | None = None, A: float = spectrum.A
     d1 = spectrum.D1_BAND_M
     dx = float(np.asarray(track.dx))
     values = np.asarray(track.values)
-    ax_x.plot(np.arange(values.size) * dx, values * 1e3, lw=0.6)
+    x = np.arange(values.size) * dx
+    d1_part = np.asarray(band_pass(values, dx))
+    d1_std = float(np.std(np.asarray(band_pass(np.asarray(track.stationary_values()), dx))))
+    ax_x.plot(x, values * 1e3, lw=0.6, color="0.55", label="alignment")
+    ax_x.plot(x, d1_part * 1e3, lw=0.8, color="tab:blue",
+              label=f"D1 band {d1[0]:g}-{d1[1]:g} m (std {d1_std * 1e3:.2f} mm)")  # fmt: skip
     ax_x.set_xlabel("distance x [m]")
     ax_x.set_ylabel("alignment [mm]")
-    ax_x.set_title("track alignment")
+    ax_x.set_title(title or "track alignment")
+    ax_x.legend(loc="upper right", fontsize="small")
 
     omega, psd = welch_psd(np.asarray(track.stationary_values()), dx)
     keep = omega > 0
@@ -389,5 +437,16 @@ def plot_alignment(track, *, sigma_m: float | None = None, A: float = spectrum.A
     ax_p.axvspan(2 * math.pi / d1[1], 2 * math.pi / d1[0], color="0.9", label="D1")
     ax_p.set_xlabel("spatial frequency Omega [rad/m]")
     ax_p.set_ylabel("one-sided PSD [m^2/(rad/m)]")
-    ax_p.legend()
+    ax_p.legend(loc="lower left", fontsize="small")
+
+    def swap(v):  # Omega [rad/m] <-> wavelength [m], its own inverse
+        v = np.asarray(v, dtype=float)
+        with np.errstate(divide="ignore"):
+            return np.where(v > 0, 2 * math.pi / np.where(v > 0, v, 1.0), np.inf)
+
+    top = ax_p.secondary_xaxis("top", functions=(swap, swap))
+    top.set_xlabel("wavelength [m]")
+    from matplotlib.ticker import StrMethodFormatter
+
+    top.xaxis.set_major_formatter(StrMethodFormatter("{x:g}"))
     return axes

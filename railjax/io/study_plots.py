@@ -30,11 +30,48 @@ def plot_metric_vs_parameter(values, median, p5, p95, *, name: str, unit: str, a
     return ax
 
 
+def cell_edges(values) -> tuple[np.ndarray, bool]:
+    """Cell edges of a heat map's grid ``values`` and whether the axis is logarithmic.
+
+    A positive grid spanning a factor 4 or more (log-spaced dampers, springs) gets log edges,
+    the geometric midpoints; otherwise the arithmetic midpoints. The outer edges extend by half a
+    cell, in the axis' own scale, so that they never cross zero for a positive grid (a linear
+    half-cell below a log-spaced first value would draw negative dampers).
+    """
+    v = np.asarray(values, dtype=float)
+    log = bool(v.size > 1 and np.all(v > 0) and v.max() >= 4 * v.min())
+    w = np.log(v) if log else v
+    if w.size == 1:
+        edges = np.array([w[0] - 0.5, w[0] + 0.5]) if not log else w[0] + np.array([-0.1, 0.1])
+    else:
+        mid = 0.5 * (w[1:] + w[:-1])
+        edges = np.concatenate([[w[0] - (mid[0] - w[0])], mid, [w[-1] + (w[-1] - mid[-1])]])
+    if log:
+        return np.exp(edges), True
+    if np.all(v >= 0):
+        edges[0] = max(edges[0], 0.0)
+    return edges, False
+
+
+def _grid_axes(ax, x, y) -> tuple[np.ndarray, np.ndarray]:
+    """Cell edges for ``pcolormesh(shading="flat")``; log scales as :func:`cell_edges` says."""
+    from matplotlib.ticker import NullFormatter, StrMethodFormatter
+
+    (xe, x_log), (ye, y_log) = cell_edges(x), cell_edges(y)
+    for axis, log in ((ax.xaxis, x_log), (ax.yaxis, y_log)):
+        if log:
+            (ax.set_xscale if axis is ax.xaxis else ax.set_yscale)("log")
+            axis.set_major_formatter(StrMethodFormatter("{x:g}"))
+            axis.set_minor_formatter(NullFormatter())
+    return xe, ye
+
+
 def plot_metric_map(x, y, z, *, names: tuple[str, str], units: tuple[str, str], label: str,
                     ax=None):  # fmt: skip
     """Heat map with contour lines of ``z (len(x), len(y))`` over two parameters [SI]."""
     ax = new_axes(ax)
-    mesh = ax.pcolormesh(x, y, np.asarray(z).T, shading="nearest", cmap="viridis")
+    xe, ye = _grid_axes(ax, x, y)
+    mesh = ax.pcolormesh(xe, ye, np.asarray(z).T, shading="flat", cmap="viridis")
     if len(x) > 1 and len(y) > 1 and np.isfinite(z).sum() > 3:
         lines = ax.contour(x, y, np.asarray(z).T, colors="w", linewidths=0.8)
         ax.clabel(lines, fontsize="x-small", fmt="%.3g")
@@ -200,7 +237,8 @@ def plot_critical_speed_map(cmap, *, speed_kmh=None, ax=None):
         # (n_x, n_y) grid, rows along x: transpose for pcolormesh's (rows = y) layout.
         z = np.ma.masked_invalid(v[np.ix_(ix, iy)].T)
         stable, unstable = stable[np.ix_(ix, iy)].T, unstable[np.ix_(ix, iy)].T
-        mesh = ax.pcolormesh(x, y, z, shading="nearest", cmap=colours)
+        xe, ye = _grid_axes(ax, x, y)
+        mesh = ax.pcolormesh(xe, ye, z, shading="flat", cmap=colours)
         ax.figure.colorbar(mesh, ax=ax, label=crit_label)
         if min(z.shape) >= 2 and z.count() >= 4:
             from matplotlib.ticker import MaxNLocator

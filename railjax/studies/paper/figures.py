@@ -115,11 +115,21 @@ def fig_floor_acceleration(sw: _Sweep):
 
 
 def _label_peaks_on(ax, peaks: list[dict]) -> None:
+    """A dotted line at each peak and its mode's name once, along the bottom of the axes.
+
+    The peak values are written above the curves (:func:`railjax.io.plotting.plot_spectrum`);
+    the mode names stand at the bottom, clear of them, one per frequency.
+    """
+    seen = set()
     for pk in peaks:
+        key = round(pk["frequency_hz"], 2)
+        if key in seen:
+            continue
+        seen.add(key)
         ax.axvline(pk["frequency_hz"], color="0.5", ls=":", lw=0.8)
         ax.text(
-            pk["frequency_hz"], 0.98, f" {pk['frequency_hz']:.2f} Hz: {pk['mode'] or '?'}",
-            rotation=90, va="top", ha="left", fontsize="x-small",
+            pk["frequency_hz"], 0.02, f" {pk['mode'] or '?'}",
+            rotation=90, va="bottom", ha="right", fontsize="x-small", color="0.3",
             transform=ax.get_xaxis_transform(),
         )  # fmt: skip
 
@@ -139,7 +149,7 @@ def fig_spectra(sw: _Sweep, report: dict):
             continue
         plotting.plot_spectrum(f, g, ax=ax)
         _label_peaks_on(ax, report["spectral_peaks_hz"][q]["200"])
-        ax.set_xscale("log")
+        plotting.log_frequency_axis(ax, ax.get_xlim())
         n_ok = int((~sw.diverged[a, sw.iv200]).sum())
         ax.set_title(f"{q}, 200 km/h: PSD averaged over {n_ok} seeds (peaks: nearest mode)")
     return fig
