@@ -15,6 +15,22 @@ from railjax.solve.integrate import POINTS, STATUS_NAMES
 
 # --- summary -----------------------------------------------------------------------------------
 
+SUMMARY_UNITS: dict[str, str] = {
+    "max": "m/s^2",  # points.<point>.max: floor lateral acceleration, max over the stretch
+    "rms": "m/s^2",  # points.<point>.rms: its rms
+    "level": "(m/s^2)^2/Hz",  # spectral_peaks.<point>[].level: PSD at the peak
+    "nmv_y": "1",  # comfort.<point>: EN 12299 simplified lateral mean comfort N_MV
+    "cc_y_max": "m/s^2",  # comfort.<point>: max continuous comfort C_Cy
+    "wz_y": "1",  # comfort.<point>: Sperling's lateral ride index
+    "y_over_q_2m_max": "1",  # safety: derailment quotient, 2 m sliding mean
+    "y_over_q_limit": "1",
+    "n_seeds": "1",
+    "n_flange_contact": "1",
+    "n_failed": "1",
+}
+"""Units of the summary's keys that do not carry their unit in their name (SI, or 1 for a
+count or an index); every other quantity ends in its unit: ``_mm``, ``_kn``, ``_hz``, ``_kmh``."""
+
 
 def _peaks(f, g) -> tuple[list[float], dict[str, list]]:
     """Peaks of the summed (3, nf) PSD ``g`` [Hz], and each point's peaks with their levels."""
@@ -68,7 +84,8 @@ def summarise(
         {"median", "p5", "p95"}, "rms": {...}}}, "wheelset_max_u_mm": {"median": [4], "p95":
         [4]}, "spectral_peaks_hz": [...], "spectral_peaks": {point: [{"frequency_hz",
         "level"}]}, "n_flange_contact", "n_failed", "status": ["ok" | "flange contact" |
-        "diverged", one per seed]}, ...]}``, (set-,) quality-major order.
+        "diverged", one per seed]}, ...], "units": SUMMARY_UNITS}``, (set-,) quality-major
+        order; ``units`` names the unit of every key without one in its name.
     """
     psd = None
     if result.series is not None:
@@ -93,7 +110,7 @@ def summarise(
                 block.append(run)
         runs.extend(block)
         by_set.append(block)
-    out: dict[str, Any] = {"runs": runs}
+    out: dict[str, Any] = {"runs": runs, "units": dict(SUMMARY_UNITS)}
     if assessment is not None:
         out["assessment_notes"] = list(assessment.notes)
     if design is not None:
