@@ -1,4 +1,5 @@
-"""The notebooks run end to end at reduced size (RAILJAX_SMALL=1), without errors."""
+"""The notebooks are committed with their outputs and run end to end at reduced size
+(RAILJAX_SMALL=1), without errors."""
 
 from pathlib import Path
 
@@ -25,9 +26,15 @@ def test_notebook_runs(name, tmp_path, monkeypatch):
     from nbclient import NotebookClient
 
     nb = nbformat.read(NOTEBOOKS / name, as_version=4)
-    for cell in nb.cells:  # committed without outputs
-        if cell.cell_type == "code":
-            assert not cell.get("outputs") and cell.get("execution_count") is None
+    code = [c for c in nb.cells if c.cell_type == "code"]
+    # Committed with its outputs (notebooks/execute.py --small), which show the key results;
+    # then run again from scratch.
+    assert all(c.get("execution_count") for c in code), "commit the notebook with its outputs"
+    committed = "".join(o.get("text", "") for c in code for o in c.outputs)
+    assert all(expected in committed for expected in EXPECTED[name])
+    assert not [o for c in code for o in c.outputs if o.output_type == "error"]
+    for cell in code:
+        cell.outputs, cell.execution_count = [], None
     monkeypatch.setenv("RAILJAX_SMALL", "1")  # the kernel inherits the environment
     client = NotebookClient(
         nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}

@@ -499,9 +499,12 @@ def test_notebook_runs(tmp_path):
     from nbclient import NotebookClient
 
     nb = nbformat.read(NOTEBOOK, as_version=4)
-    for cell in nb.cells:
-        if cell.cell_type == "code":
-            assert not cell.get("outputs") and cell.get("execution_count") is None
+    code = [c for c in nb.cells if c.cell_type == "code"]
+    # Committed with its outputs (notebooks/execute.py), none an error; run again from scratch.
+    assert all(c.get("execution_count") for c in code) and any(c.outputs for c in code)
+    assert not [o for c in code for o in c.outputs if o.output_type == "error"]
+    for cell in code:
+        cell.outputs, cell.execution_count = [], None
     env_before = os.environ.get("RAILJAX_SMALL")
     os.environ["RAILJAX_SMALL"] = "1"  # the kernel inherits the environment
     try:

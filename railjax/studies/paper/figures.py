@@ -155,34 +155,50 @@ def fig_spectra(sw: _Sweep, report: dict):
     return fig
 
 
-def _distribution(ax, data: np.ndarray, paper: list[float], title: str, stat: str) -> None:
-    """Box plot and members of one Table-2 row ``data (n_ok, 3)``, the paper's values as X."""
+def _distribution(ax, sets, paper: list[float], title: str, stat: str) -> None:
+    """Box plots and members of one Table-2 row per preset, the paper's values as X.
+
+    ``sets``: ``[(label, data (n_ok, 3), colour), ...]``, drawn side by side at each point.
+    """
     pos = np.arange(1, len(POINTS) + 1)
-    if data.shape[0]:
-        ax.boxplot(data, positions=pos, widths=0.5, whis=(5, 95))
-        for i in range(len(POINTS)):
-            jitter = pos[i] + 0.12 * (np.linspace(-1, 1, data.shape[0]))
-            ax.plot(jitter, data[:, i], ".", color="C0", ms=3, alpha=0.6)
+    width = 0.7 / len(sets)
+    for k, (label, data, color) in enumerate(sets):
+        at = pos + (k - (len(sets) - 1) / 2) * width
+        if data.shape[0]:
+            box = ax.boxplot(data, positions=at, widths=0.8 * width, whis=(5, 95),
+                             patch_artist=True, manage_ticks=False)  # fmt: skip
+            for patch in box["boxes"]:
+                patch.set(facecolor=color, alpha=0.3)
+            for i in range(len(POINTS)):
+                jitter = at[i] + 0.15 * width * np.linspace(-1, 1, data.shape[0])
+                ax.plot(jitter, data[:, i], ".", color=color, ms=3, alpha=0.7)
+        ax.plot([], [], "s", color=color, alpha=0.5, label=f"{label} ({data.shape[0]} seeds)")
     ax.plot(pos, paper, "rX", ms=10, label="paper, Table 2")
     ax.set_xticks(pos, [POINT_NAMES[p] for p in POINTS], fontsize="small")
     ax.set_ylabel(f"{stat} lateral acceleration [m/s²]")
     ax.set_ylim(bottom=0)
     ax.set_title(title)
-    ax.legend(loc="lower right", fontsize="small")
+    ax.legend(loc="lower right", fontsize="x-small")
 
 
-def fig_table2_distributions(sw: _Sweep):
-    """Monte Carlo distributions of the Table-2 cells (QN2) with the paper's values."""
-    m, iq = sw.result.metrics, sw.iq
+def fig_table2_distributions(sw: _Sweep, label: str, others=()):
+    """Monte Carlo distributions of the Table-2 cells (QN2) of every preset run, with the paper's.
+
+    ``others``: ``[(label, SweepResult), ...]`` of the other presets the study ran (the
+    validation run of the identified preset), same qualities, speeds and seeds (metrics only).
+    """
+    iq = sw.iq
     fig = _figure((10, 7))
     axes = fig.subplots(2, len(sw.speeds), squeeze=False)
+    runs = [(label, sw.result.metrics, sw.diverged)]
+    runs += [(name, res.metrics, np.asarray(res.metrics.diverged)) for name, res in others]
     for r, (stat, field) in enumerate((("max", "acc_max"), ("rms", "acc_rms"))):
         for b, v in enumerate(sw.speeds):
-            ok = ~sw.diverged[iq, b]
-            data = np.asarray(getattr(m, field))[iq, b][ok]  # (n_ok, 3)
+            sets = [(name, np.asarray(getattr(m, field))[iq, b][~bad[iq, b]], f"C{k}")
+                    for k, (name, m, bad) in enumerate(runs)]  # fmt: skip
             paper = [PAPER_TABLE2["QN2"][speed_key(v)][p][stat] for p in POINTS]
-            title = f"QN2, {v:g} km/h: {stat} over {int(ok.sum())} seeds (whiskers 5-95 %)"
-            _distribution(axes[r, b], data, paper, title, stat)
+            title = f"QN2, {v:g} km/h: {stat} (whiskers 5-95 %)"
+            _distribution(axes[r, b], sets, paper, title, stat)
     return fig
 
 
@@ -216,7 +232,9 @@ def fig_sensitivity(sens: dict):
     return fig
 
 
-def write_figures(result, report: dict, params, out_dir: Path) -> dict[str, str]:
+def write_figures(
+    result, report: dict, params, out_dir: Path, *, label: str = "reference", others=()
+) -> dict[str, str]:
     """Draw every figure of the study and save it as PNG in ``out_dir``.
 
     Args:
@@ -224,6 +242,9 @@ def write_figures(result, report: dict, params, out_dir: Path) -> dict[str, str]
         report: the report dict (its spectral peaks and sensitivity results are drawn).
         params: the sweep's parameters (for the flange clearance).
         out_dir: existing directory.
+        label: the reference car's name (its preset) in the legends.
+        others: ``[(label, SweepResult), ...]``: the other presets the study ran, drawn beside
+            the reference where the figure compares runs (the Table 2 distributions).
 
     Returns:
         ``{name: path}`` of the files written, the name being the file's stem.
@@ -234,7 +255,7 @@ def write_figures(result, report: dict, params, out_dir: Path) -> dict[str, str]
         "fig6_max_wheelset_displacement": lambda: fig_max_displacement(sw),
         "fig5_floor_acceleration": lambda: fig_floor_acceleration(sw),
         "fig7_spectra_200kmh": lambda: fig_spectra(sw, report),
-        "fig_table2_distributions": lambda: fig_table2_distributions(sw),
+        "fig_table2_distributions": lambda: fig_table2_distributions(sw, label, others),
     }
     if report.get("sensitivity"):
         figures["fig_sensitivity"] = lambda: fig_sensitivity(report["sensitivity"])

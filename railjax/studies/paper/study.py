@@ -270,7 +270,9 @@ def write_outputs(
                 out_dir / "results-identified.nc",
             )
         if cfg.figures:
-            files.update(write_figures(result, report, cfg.params, out_dir))
+            others = [] if validation_result is None else [(cfg.identified, validation_result)]
+            files.update(write_figures(result, report, cfg.params, out_dir, label=cfg.preset,
+                                       others=others))  # fmt: skip
     clock.seconds["total_s"] = time.perf_counter() - clock.start
     report = jsonio.to_jsonable({**report, "timing_s": clock.seconds, "files": files})
     safeio.write_text(out_dir / "report.md", render_markdown(report))
