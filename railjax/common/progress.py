@@ -69,7 +69,11 @@ class _Bar:
     """A ``tqdm`` bar on stderr, with :meth:`write` printing above it."""
 
     def __init__(self, total: int, unit: str, desc: str) -> None:
-        from tqdm.auto import tqdm
+        try:  # a notebook's widget when ipywidgets is there, else the text bar (no warning)
+            import ipywidgets  # noqa: F401
+            from tqdm.auto import tqdm
+        except ImportError:
+            from tqdm.std import tqdm
 
         self._tqdm = tqdm
         self._bar = tqdm(total=total, unit=unit, desc=desc, file=sys.stderr, leave=False)
