@@ -12,6 +12,7 @@ a caller writes its loop once::
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import sys
 import threading
 import time
@@ -69,10 +70,10 @@ class _Bar:
     """A ``tqdm`` bar on stderr, with :meth:`write` printing above it."""
 
     def __init__(self, total: int, unit: str, desc: str) -> None:
-        try:  # a notebook's widget when ipywidgets is there, else the text bar (no warning)
-            import ipywidgets  # noqa: F401
+        # A notebook's widget when ipywidgets is there, else the text bar (tqdm.auto would warn).
+        if importlib.util.find_spec("ipywidgets") is not None:
             from tqdm.auto import tqdm
-        except ImportError:
+        else:
             from tqdm.std import tqdm
 
         self._tqdm = tqdm
@@ -142,6 +143,13 @@ class _Lines:
         self._print(self._status())
 
 
+def _in_notebook() -> bool:
+    """Whether this process is a notebook's kernel (its cell outputs show a bar as a terminal)."""
+    ipython = sys.modules.get("IPython")
+    shell = ipython.get_ipython() if ipython is not None else None
+    return getattr(shell, "kernel", None) is not None
+
+
 @contextlib.contextmanager
 def progress_bar(
     enabled: bool | None, *, total: int, unit: str, desc: str
@@ -161,8 +169,7 @@ def progress_bar(
         closed (the bar removed from the terminal, the lines' thread stopped) when the block
         ends, by error too.
     """
-    # A notebook shows tqdm's widget: as good as a terminal.
-    terminal = sys.stderr.isatty() or "ipykernel" in sys.modules
+    terminal = sys.stderr.isatty() or _in_notebook()
     if enabled is False or (enabled is None and not terminal):
         yield _Silent()
         return
