@@ -49,8 +49,10 @@ def test_a_long_command_line_job_prints_the_guard_estimate_first(capsys):
     est = resources.Estimate("sweep", {"state": 2e9}, total_steps=10**11)
     with resources.limits(cli=True):
         resources.check(est)
+        resources.check(est)  # the driver checks again what the command checked: said once
     err = capsys.readouterr().err
     assert err.startswith("railjax: sweep: about 2 GB") and "1e+11 trajectory-steps" in err
+    assert len(err.splitlines()) == 1
     resources.check(est)  # from Python: the estimate is not printed
     with resources.limits(cli=True):
         resources.check(resources.Estimate("sweep", {"state": 1.0}, total_steps=10))  # short

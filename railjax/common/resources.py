@@ -517,16 +517,21 @@ def check(est: Estimate, hint: str | None = None, work_hint: str | None = None) 
             )
         )
     if _limits["cli"] and run_time_s(est.total_steps) >= LONG_JOB_S:
-        # A long command-line job says up front what it will take (its progress follows).
+        # A long command-line job says up front what it will take (its progress follows); once,
+        # although the command checks before its log line and the driver again before its work.
         memory = "" if limit is None else f" of the limit {_gb(limit)}"
-        print(
+        line = (
             f"railjax: {est.what}: about {_gb(est.bytes)}{memory} of memory, "
             f"{est.total_steps:.3g} trajectory-steps, about "
-            f"{_duration(run_time_s(est.total_steps))} of integration on {cores} cores",
-            file=sys.stderr,
-            flush=True,
+            f"{_duration(run_time_s(est.total_steps))} of integration on {cores} cores"
         )
+        if line not in _announced:
+            _announced.add(line)
+            print(line, file=sys.stderr, flush=True)
     return est
+
+
+_announced: set[str] = set()  # the estimates printed so far by this process
 
 
 def check_run(plan, *, hint: str | None = None, work_hint: str | None = None, **estimate):
