@@ -41,26 +41,40 @@ def _state(u=0.0, du=0.0, dy=0.0, yaw=0.0, dyaw=0.0, spin=0.0, moment=0.0):
     )
 
 
-@functools.partial(jax.jit, static_argnames="options")
+@functools.cache
+def _compiled(options, law):
+    """One jitted function per (options, law), compiled once and reused by the tests below.
+
+    Not one jitted function with ``options`` static and ``law`` a (leafless) pytree argument:
+    with jax/jaxlib 0.10.2 such a function, called with a few dozen variants in one process,
+    now and then ran the program of another variant (a Polach call returning Kalker forces,
+    for instance; seen in about one process in ten under load, never with a fresh jit).
+    """
+
+    def run(params, patch, s, speed):
+        return wheelset_forces(
+            params,
+            options,
+            patch,
+            law,
+            s["u"],
+            s["du"],
+            s["dy_w"],
+            s["yaw_w"],
+            s["dyaw_w"],
+            s["spin_w"],
+            speed,
+            s["suspension_roll_moment"],
+        )
+
+    return jax.jit(run)
+
+
 def _run(params, patch, law, s, speed, options):
-    return wheelset_forces(
-        params,
-        options,
-        patch,
-        law,
-        s["u"],
-        s["du"],
-        s["dy_w"],
-        s["yaw_w"],
-        s["dyaw_w"],
-        s["spin_w"],
-        speed,
-        s["suspension_roll_moment"],
-    )
+    return _compiled(options, law)(params, patch, s, speed)
 
 
 def _forces(params, patch, law, options=None, speed=SPEED, **state):
-    """One jit per (options, law): the tests below reuse a handful of compilations."""
     options = options or railjax.ModelOptions()
     return _run(params, patch, law, _state(**state), jnp.asarray(speed), options)
 
