@@ -1,6 +1,7 @@
 """The docs as a user reads them: README and docs/ examples run as printed, links resolve, and
 nothing cites a document outside the repository."""
 
+import dataclasses
 import re
 from pathlib import Path
 
@@ -73,3 +74,100 @@ def test_nothing_cites_a_document_outside_the_repository():
             for p in files for i, line in enumerate(p.read_text().splitlines(), 1)
             if OUTSIDE.search(line)]  # fmt: skip
     assert hits == [], "\n".join(hits)
+
+
+# Placeholders the command lines use, each replaced by a value of its kind before parsing.
+PLACEHOLDERS = {"$i": "0", "HOST:PORT": "host0:12345", "NAME=VALUE": "conicity=0.2",
+                "NAME=LO:HI": "conicity=0.1:0.3", "LMIN:LMAX": "1:120", "DIR": "out",
+                "N": "2", "L": "100", "P": "dumitriu2016", "I": "0", "S": "1.0"}  # fmt: skip
+
+
+def _shell_commands(path: Path) -> list[str]:
+    """The ``railjax ...`` command lines of a page's shell blocks, continuation lines joined."""
+    commands = []
+    for block in re.findall(r"```(?:bash|sh|console)\n(.*?)```", path.read_text(), re.S):
+        for line in block.replace("\\\n", " ").splitlines():
+            for part in line.split("#")[0].split("&&"):
+                m = re.search(r"(?:^|\s|/)railjax (.*)$", part.strip())
+                if m and not part.strip().startswith("#"):
+                    commands.append(m.group(1))
+    return commands
+
+
+def _argv_variants(command: str) -> list[list[str]]:
+    """The command without its ``[optional]`` parts and with them (first of ``a | b``)."""
+    bare = re.sub(r"\[[^\]]*\]", " ", command)
+    full = re.sub(r"\[([^\]|]*)(?:\|[^\]]*)?\]", r" \1 ", command)
+    out = []
+    for text in (bare, full):
+        argv = [PLACEHOLDERS.get(t, t) for t in text.split() if t != "..."]
+        out.append(argv)
+    return out
+
+
+def test_every_command_line_in_the_docs_parses():
+    # The shell blocks are checked against the command line's own parser (flags, choices and
+    # value types), not run: they are minutes-long jobs (timed in docs/getting-started.md).
+    from railjax.cli import build_parser
+    from railjax.cli.common import CliError
+
+    parser = build_parser()
+    checked = 0
+    for path in [README, *PAGES]:
+        for command in _shell_commands(path):
+            if command.split()[0] not in ("track", "modes", "simulate", "paper", "tune",
+                                          "identify"):  # fmt: skip
+                continue
+            for argv in _argv_variants(command):
+                try:
+                    parser.parse_args(argv)
+                except (CliError, SystemExit) as exc:
+                    pytest.fail(f"{path.name}: railjax {' '.join(argv)}: {exc}")
+                checked += 1
+    assert checked >= 30
+
+
+def _calls(code: str):
+    """``railjax.NAME(...)`` calls of a code block: (name, positional count, keyword names)."""
+    import ast
+
+    for node in ast.walk(ast.parse(code)):
+        if (
+            isinstance(node, ast.Call)
+            and isinstance(node.func, ast.Attribute)  # fmt: skip
+            and isinstance(node.func.value, ast.Name)
+            and node.func.value.id == "railjax"
+        ):
+            yield node.func.attr, len(node.args), [k.arg for k in node.keywords]
+
+
+def test_the_api_guide_examples_not_run_here_call_the_api_as_it_is():
+    # Tuning, identification and the multi-host sweep take minutes to hours at the sizes printed;
+    # they are run at reduced size by tests/test_tune.py, test_identify.py and
+    # test_distributed.py. Here every name they import and every keyword they pass is checked
+    # against the API, so that the printed text cannot drift from it.
+    import importlib
+    import inspect
+
+    import railjax
+
+    SETTINGS_OF = {"tuning_problem": railjax.RunConfig, "member_objective": railjax.RunConfig,
+                   "identify": railjax.IdentifySettings}  # fmt: skip
+    blocks = _python_blocks(DOCS / "api.md")[2:]
+    assert len(blocks) == 3
+    bound = 0
+    for code in blocks:
+        for module, names in re.findall(r"^from (railjax[\w.]*) import (.+)$", code, re.M):
+            mod = importlib.import_module(module)
+            for name in names.split(","):
+                assert hasattr(mod, name.strip()), f"{module}.{name.strip()}"
+        for name, n_args, keywords in _calls(code):
+            signature = inspect.signature(getattr(railjax, name))
+            signature.bind(*range(n_args), **dict.fromkeys(keywords))
+            # What a **settings catch-all takes must be a field of the object it stands for.
+            loose = set(keywords) - set(signature.parameters)
+            if loose:
+                fields = {f.name for f in dataclasses.fields(SETTINGS_OF[name])}
+                assert loose <= fields, f"railjax.{name}: {sorted(loose - fields)}"
+            bound += 1
+    assert bound >= 6
