@@ -20,9 +20,11 @@ from railjax.solve.sweep import sweep
 
 REFERENCE = np.load(Path(__file__).parent / "data" / "paper_study_metrics_v0.npz")
 FIELDS = ("acc_max", "acc_rms", "u_max", "sum_y_max", "y_over_q_max", "q_min")
-# Measured agreement after the split: bitwise (0.0). 1e-12 allows a different XLA fusion of the
-# same operations (round-off of a few ulp, amplified by the lightly damped modes over 250 m).
-RTOL = 1e-12
+# Measured agreement after the split: bitwise (0.0) on the machine that wrote the data. XLA
+# compiles for the CPU it runs on: on an AVX2 machine the same program rounds otherwise, up to
+# 3.0e-12 (sum Y and Y/Q maxima of the flange-contact runs, the others <= 2e-13; round-off of a
+# few ulp amplified by the lightly damped modes over 250 m). 1e-11 allows that and no more.
+RTOL = 1e-11
 
 
 def _compare(metrics, prefix):

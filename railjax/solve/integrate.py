@@ -414,11 +414,13 @@ def integrate(
     start = _zero_accumulator()
     if assessor is not None:
         start["assess"] = assessor.init()
-    carry = (y0, start)
+    inputs = (model, track, speed, y0, f_h)
+    carry = _as_if_after_a_step((y0, start), inputs)
     first_out = None
     if plan.save:
         shapes = jax.eval_shape(one_step, carry, 0)[1]
-        first_out = jax.tree_util.tree_map(lambda x: jnp.zeros(x.shape, x.dtype), shapes)
+        zeros = jax.tree_util.tree_map(lambda x: jnp.zeros(x.shape, x.dtype), shapes)
+        first_out = _as_if_after_a_step(zeros, inputs)
     segment = _segment_function(plan, one_step, first_out)
     per_seg = plan.saves_per_segment
 
@@ -441,6 +443,45 @@ def integrate(
         time=t, distance=speed * t, acc=a, u=u, sum_y=sum_y, y=y_wheel, q=q_wheel, state=state
     )
     return metrics, series
+
+
+def _as_if_after_a_step(carry, inputs):
+    """``carry`` unchanged in value, batched and with a tangent wherever one of ``inputs`` is.
+
+    A loop's starting carry (the car at rest, empty accumulators) is built from constants, so
+    under ``vmap``, ``jvp`` or ``grad`` it starts unbatched, without a tangent, known; after one
+    step it depends on the inputs. ``lax.scan`` then transforms its body once more with the
+    carry's new status, at each of the nested scans and for each transformation. Measured
+    (2 cores): tracing a sweep's chunk took 2.6-3.6 s, 1.2-1.5 s with this; a gradient's program
+    5.4-6.1 s in forward mode and 8-12 s in reverse mode, 2.8-3.1 s and 5.5-6.6 s with this.
+    The compiled sweep is the same program (XLA folds the selection between two equal values);
+    a gradient's gains the tangents of the loop's counters (2-5 % more optimised HLO).
+    """
+    leaves = [
+        jnp.ravel(x)[0]
+        for x in jax.tree_util.tree_leaves(inputs)
+        if jnp.size(x) and jnp.issubdtype(jnp.result_type(x), jnp.floating)
+    ]
+    # One scalar that is batched, has a tangent or is unknown wherever any input is.
+    ref = sum(jnp.where(jnp.isfinite(x), x, 0.0) for x in leaves)
+    return jax.tree_util.tree_map(lambda z: _start_value(z, ref), carry)
+
+
+@jax.custom_jvp
+def _start_value(z, ref):
+    """``z``, batched like ``ref`` (a selection between two equal values, folded by XLA)."""
+    return jnp.where(ref == ref, z, z)
+
+
+@_start_value.defjvp
+def _start_value_jvp(primals, tangents):
+    z, ref = primals
+    d_ref = tangents[1]
+    out = _start_value(z, ref)
+    if not jnp.issubdtype(out.dtype, jnp.floating):
+        return out, jnp.zeros(out.shape, jax.dtypes.float0)
+    # A tangent of exact zeros that depends on the inputs' (so it is not a symbolic zero).
+    return out, jnp.zeros_like(out) * d_ref
 
 
 def _finish_metrics(acc) -> Metrics:
