@@ -96,6 +96,7 @@ def initial_state() -> jax.Array:
     return jnp.zeros(cv.N_STATE)
 
 
+@jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class Evaluation:
     """Everything one evaluation of the model computes (for outputs and diagnostics).

@@ -272,6 +272,14 @@ def _assessor(plan: RunPlan, dt, hunting_hz) -> Assessor | None:
     return Assessor(layout, dt, hunting_hz)
 
 
+# The model as one nested program: a step's four stages (and every program with the same
+# shapes) share its trace and its batched, differentiated and partially evaluated forms, where
+# each stage used to be traced and transformed anew. XLA inlines it: the sweeps are bitwise the
+# same. Measured on 2 cores: tracing a sweep chunk 1.0-1.2 s -> 0.1-0.4 s, a forward-mode
+# gradient 2.5 -> 1.2 s, a reverse-mode one 4.7 -> 3.3 s (its gradient moves by 1 ulp).
+_evaluate_once = jax.jit(evaluate_model, static_argnames="options")
+
+
 def _step_function(plan: RunPlan, model: PreparedModel, track: Track, speed, assessor):
     """``(carry, k) -> (carry, outputs at step k)``: one RK4 step plus the metric updates."""
     p = model.params
@@ -280,7 +288,7 @@ def _step_function(plan: RunPlan, model: PreparedModel, track: Track, speed, ass
     derail = half_clear + DERAIL_MARGIN_M
 
     def rhs(t, y):
-        return evaluate_model(model, track, speed, t, y, plan.options)
+        return _evaluate_once(model, track, speed, t, y, options=plan.options)
 
     if plan.integrator == "rk4":
         step = rk4_step
