@@ -5,6 +5,7 @@ import sys
 
 import numpy as np
 import pytest
+from json_units import missing_units
 
 from railjax.cli import main
 
@@ -17,28 +18,9 @@ SAFETY_BANDS = ("sum_y_2m_max_kn", "y_over_q_2m_max", "instability_rms_kn")
 SAFETY_LIMITS = ("prudhomme_limit_kn", "y_over_q_limit", "instability_limit_kn")
 
 
-# Keys that name no quantity (labels, structure, statistics of a quantity named above them).
-_NOT_QUANTITIES = {"quality", "status", "runs", "points", "comfort", "safety", "spectral_peaks",
-                   "median", "p5", "p95", "centre", "front", "rear", "scenario", "preset",
-                   "applied", "source", "assessment_notes"}  # fmt: skip
-_UNIT_SUFFIXES = ("_mm", "_m", "_kn", "_hz", "_kmh", "_m_s2", "_s")
-
-
-def _check_units(obj, units, owner="") -> None:
-    """Every numeric leaf's quantity (its key or its band's) ends in its unit or is in ``units``."""
-    items = obj.items() if isinstance(obj, dict) else enumerate(obj)
-    for key, value in items:
-        here = key if isinstance(key, str) and key not in ("median", "p5", "p95") else owner
-        if isinstance(value, dict | list):
-            _check_units(value, units, here)
-        elif isinstance(value, int | float) and not isinstance(value, bool):
-            assert (here in units or here.endswith(_UNIT_SUFFIXES)
-                    or here in _NOT_QUANTITIES), f"{here}: no unit"  # fmt: skip
-
-
 def _check_summary(obj, n_runs=1):
     assert set(obj) == {"runs", "assessment_notes", "scenario", "units"}
-    _check_units(obj["runs"], obj["units"])
+    assert missing_units(obj) == []  # the JSON convention of every command
     assert obj["scenario"]["preset"] == "dumitriu2016" and obj["scenario"]["applied"] is False
     assert len(obj["runs"]) == n_runs
     r = obj["runs"][0]

@@ -7,11 +7,12 @@ import sys
 
 import numpy as np
 import pytest
+from json_units import missing_units
 
 from railjax.cli import main
 from railjax.io import track_files as track_io
 
-KEYS = {"quality", "vmax_kmh", "seed", "length_m", "dx_m", "sigma_d1_mm", "max_abs_d1_mm"}
+KEYS = {"quality", "vmax_kmh", "seed", "length_m", "dx_m", "sigma_d1_mm", "max_abs_d1_mm", "units"}
 SHORT = ["--length-m", "300"]  # small tracks keep the error and I/O tests fast
 
 
@@ -28,6 +29,7 @@ def run_json(capsys, argv):
     assert rc == 0, err
     doc = json.loads(out)  # raises unless stdout is exactly one JSON document
     assert isinstance(doc, dict) and out.count("\n") == 1
+    assert missing_units(doc) == []
     return doc
 
 

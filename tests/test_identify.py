@@ -14,6 +14,7 @@ import math
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from json_units import missing_units
 
 import railjax
 from railjax.cli import main
@@ -202,6 +203,7 @@ def test_cli_identifies_writes_a_loadable_preset_and_reports_bounds(
     assert rc == 0
     report = json.loads(capsys.readouterr().out)
     assert report["unknowns"] == list(UNKNOWNS)
+    assert missing_units(report) == [] and report["units"]["table2"] == "m/s^2"
     assert report["scenario"]["preset"] == "dumitriu2016" and not report["scenario"]["applied"]
     assert report["alignment_scale_fixed"] == 1.0
     # The command fits the problem the API builds from the same settings: its start is ours.

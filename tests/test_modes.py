@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from json_units import missing_units
 
 import railjax
 from railjax.analysis import critical_speed
@@ -217,6 +218,7 @@ def test_cli_json(capsys):
     assert {"speed_kmh", "modes", "critical_speed_kmh"} <= set(doc)
     assert doc["speed_kmh"] == [100.0, 200.0] and len(doc["modes"]) == 2
     assert {"frequency_hz", "damping_ratio", "dominant"} <= set(doc["modes"][0][0])
+    assert missing_units(doc) == []
 
 
 @pytest.mark.parametrize(

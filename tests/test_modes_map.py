@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from json_units import missing_units
 from tracing import traces
 
 import railjax
@@ -193,6 +194,7 @@ def test_cli_vary_json(capsys, grid_map):
     assert len(out) == 1
     doc = json.loads(out[0])
     assert doc["speed_kmh"] == [200.0] and doc["vary"]["dims"] == ["conicity", "c_xc"]
+    assert missing_units(doc) == []
     leaf = doc["sets"]["conicity"]["0.3"]["c_xc"]["40000"]
     assert leaf["critical_speed_kmh"] == pytest.approx(grid_map.speed_kmh[1, 1], abs=1e-9)
     (least,) = leaf["least_damped"]

@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from json_units import missing_units
 
 from railjax.cli import main
 from railjax.common.errors import ConfigError
@@ -196,7 +197,7 @@ def test_validation_section_runs_both_presets_side_by_side(study):
     for blk in (a, b):
         assert 0 <= blk["n_inside"] <= 12 and len(blk["comparison"]) == 12
         assert set(blk["acceleration"]) == set(QUALITIES)  # QN1 too: validation
-        u = blk["wheelset_max_u_mm_200"]
+        u = blk["wheelset_max_u_200_mm"]
         assert len(u["median"]) == 4 and blk["u_below_limit"] == (max(u["median"]) < 6.0)
         assert len(blk["leading_above_trailing"]) == 2
         assert set(blk["body_modes_200"]) == {"lower_sway", "upper_sway", "yaw"}
@@ -242,7 +243,7 @@ def test_validation_section_renders_failed_members(study):
     none = {"median": None, "p5": None, "p95": None}
     b["acceleration"]["QN2"]["200"]["front"]["rms"] = none  # every member diverged
     b["n_failed"]["QN2"]["200"] = paper.SMALL_N_SEEDS
-    b["wheelset_max_u_mm_200"] = {"median": [None] * 4, "p95": [None] * 4}
+    b["wheelset_max_u_200_mm"] = {"median": [None] * 4, "p95": [None] * 4}
     b["u_below_limit"] = b["u_p95_below_limit"] = b["leading_above_trailing"] = None
     b["hunting_200"] = {"frequency_hz": None, "damping_ratio": None, "mode": None}
     b["critical_points"]["200"]["rms"] = None
@@ -299,6 +300,7 @@ def test_cli_json(tmp_path, capsys, study):
     captured = capsys.readouterr()
     obj = _strict_json(captured.out)
     assert obj["settings"]["n_seeds"] == paper.SMALL_N_SEEDS
+    assert missing_units(obj) == [] and obj["units"]["max"] == "m/s^2"
     assert (out / "report.json").is_file() and (out / "report.md").is_file()
     assert Path(obj["files"]["results_nc"]).is_file()
     assert Path(obj["files"]["results_identified_nc"]).is_file()

@@ -11,6 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from json_units import missing_units
 from tracing import traces
 
 import railjax
@@ -245,6 +246,7 @@ def test_cli_tune_json_preset_and_plot(problem, tmp_path, capsys):
     assert main(args) == 0
     doc = json.loads(capsys.readouterr().out)
     assert set(doc) >= {"initial", "final", "history", "gradient_check_rel_err", "settings"}
+    assert missing_units(doc) == [] and doc["units"]["objective"] == "m/s^2"
     assert doc["gradient_check_rel_err"] < 1e-5
     for key in ("params", "objective", "validation_objective", "critical_speed_kmh"):
         assert key in doc["initial"] and key in doc["final"]

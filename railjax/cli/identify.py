@@ -39,6 +39,27 @@ from railjax.cli.common import (
 )
 from railjax.cli.tune import parse_bounds
 
+IDENTIFY_UNITS: dict[str, str] = {
+    "table2": "m/s^2",  # Table 2 cells: the paper's, the target, the medians over seeds
+    "log_sd": "1",  # standard deviation of a log (over seeds; of a log parameter at the fit)
+    "inside_band": "1",  # counts of Table 2 cells inside the seeds' 5-95 % band
+    "inside_band_start": "1",
+    "loss": "1",  # sum of squared residuals, each in units of its uncertainty
+    "loss_start": "1",
+    "loss_trial": "1",
+    "residuals": "1",
+    "residuals_start": "1",
+    "fisher": "1",  # Gauss-Newton information of the log parameters
+    "relative_sd": "1",
+    "correlation": "1",
+    "eigenvalues": "1",
+    "eigenvectors": "1",
+    "condition": "1",
+    "z": "1",  # log coordinates
+    "alignment_scale_fixed": "1",
+}
+"""Units of the ``--json`` keys that name none (:mod:`railjax.io.json_units`)."""
+
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Register the ``identify`` sub-command."""
@@ -191,7 +212,9 @@ def run(args) -> int:
             raise CliError(f"cannot write {args.out}: {exc.strerror or exc}") from None
         log(f"wrote {args.out}")
     if args.json:
-        print_json(report)
+        from railjax.io.json_units import with_units
+
+        print_json(with_units(report, IDENTIFY_UNITS))
     else:
         note = scenario_note(scenario)
         if note:

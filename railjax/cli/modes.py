@@ -180,9 +180,11 @@ def _run_vary(args, params, speeds_kmh) -> int:
     if args.plot is not None:
         _write_map(args.plot, cmap, speeds_kmh)
     if args.json:
+        from railjax.io.json_units import with_units
+
         per_set = [mm.records() for mm in maps]
         extra = [{"least_damped": [r[i] for r in per_set]} for i in range(n_sets)]
-        print_json({"speed_kmh": speeds_kmh.tolist(), **cmap.to_dict(extra)})
+        print_json(with_units({"speed_kmh": speeds_kmh.tolist(), **cmap.to_dict(extra)}))
     else:
         _print_map(cmap, maps)
     return 0
@@ -208,7 +210,9 @@ def run(args) -> int:
     if args.plot is not None:
         _write_campbell(args.plot, params, speeds_kmh, crit)
     if args.json:
-        print_json(_json_doc(speeds_kmh, result, crit))
+        from railjax.io.json_units import with_units
+
+        print_json(with_units(_json_doc(speeds_kmh, result, crit)))
     else:
         _print_text(result, crit)
     return 0

@@ -37,6 +37,17 @@ from railjax.cli.common import (
     vehicle_params,
 )
 
+PAPER_UNITS: dict[str, str] = {
+    "comparison": "m/s^2",  # floor accelerations against the paper's Table 2
+    "median_over_paper": "1",
+    "fraction_of_seeds": "1",
+    "mode_damping_ratio": "1",
+    "body_modes_200": "Hz",  # validation: carbody mode frequencies at 200 km/h
+    "n_inside": "1",  # validation: Table 2 cells inside the seeds' band
+}
+"""Units of the ``--json`` keys that name none, besides the summary's
+(:data:`railjax.io.summary.SUMMARY_UNITS`; :mod:`railjax.io.json_units`)."""
+
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Register the ``paper`` sub-command."""
@@ -176,7 +187,10 @@ def run(args) -> int:
         raise CliError(f"cannot write in {args.out}: {exc.strerror or exc}") from None
     log(f"paper: wrote {len(report['files'])} files in {args.out}")
     if args.json:
-        print_json(report)
+        from railjax.io.json_units import with_units
+        from railjax.io.summary import SUMMARY_UNITS
+
+        print_json(with_units(report, {**SUMMARY_UNITS, **PAPER_UNITS}))
     else:
         print(summary_text(report, cfg))
     return 0

@@ -224,16 +224,20 @@ def run(args) -> int:
     # The level's speed class only where a level chose the sigma.
     at = f" at {args.vmax_kmh:g} km/h" if args.sigma_mm is None else ""
     if args.json:
+        from railjax.io.json_units import with_units
+
         print_json(
-            {
-                "quality": quality,
-                "vmax_kmh": args.vmax_kmh,
-                "seed": seed,
-                "length_m": length_m,
-                "dx_m": dx,
-                "sigma_d1_mm": sigma_d1_mm,
-                "max_abs_d1_mm": max_abs_d1_mm,
-            }
+            with_units(
+                {
+                    "quality": quality,
+                    "vmax_kmh": args.vmax_kmh,
+                    "seed": seed,
+                    "length_m": length_m,
+                    "dx_m": dx,
+                    "sigma_d1_mm": sigma_d1_mm,
+                    "max_abs_d1_mm": max_abs_d1_mm,
+                }
+            )
         )
     else:
         source = (

@@ -35,6 +35,19 @@ from railjax.cli.common import (
 )
 from railjax.common.units import SPEED_MAX_KMH, SPEED_MIN_KMH
 
+TUNE_UNITS: dict[str, str] = {
+    "critical_weight": "m/s^2",  # the objective's settings (railjax.studies.objective.Objective)
+    "flange_weight": "m/s^2",
+    "diverged_penalty": "m/s^2",
+    "critical_scale": "1/s",
+    "flange_fraction": "1",
+    "point_weights": "1",
+    "n_diverged": "1",
+}
+"""Units of the ``--json`` keys that name none (:mod:`railjax.io.json_units`); the objective's
+term weights are ``"1"`` and the objective, its gradient in log coordinates and the penalties
+are in the objective's unit."""
+
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Register the ``tune`` sub-command."""
@@ -282,7 +295,14 @@ def run(args) -> int:
             raise CliError(f"cannot write {args.out}: {exc.strerror or exc}") from None
         log(f"wrote {args.out}")
     if args.json:
-        print_json({**result.to_dict(), "scenario": scenario.to_dict()})
+        from railjax.io.json_units import with_units
+        from railjax.studies.objective import OBJECTIVE_TERMS
+
+        unit = result.problem.objective.unit
+        own = {"objective": unit, "validation_objective": unit, "gradient": unit,
+               "finite_difference": unit, **dict.fromkeys(OBJECTIVE_TERMS, "1")}  # fmt: skip
+        doc = {**result.to_dict(), "scenario": scenario.to_dict()}
+        print_json(with_units(doc, {**TUNE_UNITS, **own}))
     else:
         note = scenario_note(scenario)
         if note:

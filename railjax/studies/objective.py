@@ -120,6 +120,12 @@ class Objective:
         """The names of the terms."""
         return tuple(k for k, _ in self.terms)
 
+    @property
+    def unit(self) -> str:
+        """The objective's unit: its terms' (``"m/s^2"``, ``"1"``), ``"mixed"`` if they differ."""
+        units = {OBJECTIVE_TERMS[k].rsplit("[", 1)[1].rstrip("]") for k in self.names}
+        return units.pop() if len(units) == 1 else "mixed"
+
     def __call__(self, metrics, model, values=None):
         """``(loss, aux)`` of the members' metrics (the reduction; traceable).
 

@@ -44,7 +44,7 @@ paper's Figs 4-7 plus the Monte Carlo distributions of the Table-2 cells.
 {name: value}, "scenario": {key: value}, "sigmas_mm": {quality: D1 sigma run [mm]},
 "lambda_band_m": [lo, hi] run [m], "acceleration": {quality: {speed: {point: {stat: band}}}}
 [m/s^2], "comparison": Table-2 records as ``report["comparison"]``, "n_inside",
-"wheelset_max_u_mm_200": {"median": [4], "p95": [4]} (QN2, 200 km/h), "u_below_limit",
+"wheelset_max_u_200_mm": {"median": [4], "p95": [4]} (QN2, 200 km/h), "u_below_limit",
 "u_p95_below_limit", "leading_above_trailing": [bogie 1, bogie 2], "hunting_200":
 {"frequency_hz", "damping_ratio", "mode"}, "body_modes_200": {"lower_sway", "upper_sway",
 "yaw"} [Hz], "critical_points": {speed: {stat: point}} (QN2 medians), "critical_speed_kmh",

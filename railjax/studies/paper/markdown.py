@@ -369,7 +369,7 @@ def _point(p) -> str:
 
 
 def _wheelsets(blk: dict) -> str:
-    u = blk["wheelset_max_u_mm_200"]
+    u = blk["wheelset_max_u_200_mm"]
     return ", ".join(
         f"{fmt(m, 2)} ({fmt(q, 2)})" for m, q in zip(u["median"], u["p95"], strict=True)
     )

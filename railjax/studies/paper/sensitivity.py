@@ -80,7 +80,7 @@ def _metrics_summary(m) -> dict:
             "cells": _cells(np.asarray(m.acc_max[iv]), np.asarray(m.acc_rms[iv]), ok),
             "n_flange_contact": int(np.sum(m.flange_contact[iv])),
             "n_failed": int(np.sum(m.diverged[iv])),
-            "u_max_mm_median": [
+            "u_max_median_mm": [  # the median over seeds, per wheelset
                 float(np.median(u)) * 1e3 if u.size else None
                 for u in (finite_members(u_j, ok) for u_j in np.asarray(m.u_max[iv]).T)
             ],

@@ -167,7 +167,7 @@ def _preset_block(
         "acceleration": acc,
         "comparison": comparison,
         "n_inside": int(sum(c["inside"] for c in comparison)),
-        "wheelset_max_u_mm_200": u,
+        "wheelset_max_u_200_mm": u,
         # The paper's Fig. 4/5 statements on the seed medians (wheelsets 1, 2: front bogie;
         # 1 and 3 lead): docs/validation.md §3, "The paper's text".
         "u_below_limit": bool(max(med) < PAPER_U_LIMIT_MM) if known else None,
