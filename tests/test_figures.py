@@ -77,3 +77,43 @@ def test_track_figure_is_titled_and_shows_the_d1_band_and_wavelengths():
     assert "D1 band 3-25 m" in d1.get_label()
     (top,) = ax_p.child_axes  # the wavelength axis
     assert top.get_xlabel() == "wavelength [m]"
+
+
+def test_table2_figure_shows_every_preset_beside_the_paper(tmp_path):
+    from types import SimpleNamespace
+
+    from railjax.solve.integrate import POINTS
+    from railjax.studies.paper.figures import _Sweep, fig_table2_distributions
+    from railjax.studies.paper.scenario import PAPER_TABLE2
+
+    rng = np.random.default_rng(0)
+    shape = (2, 2, 5, 3)  # (quality QN1/QN2, speed 100/200, seed, point)
+
+    def metrics(scale, n_diverged):
+        diverged = np.zeros(shape[:3], bool)
+        diverged[1, :, :n_diverged] = True
+        acc = scale * rng.uniform(0.5, 1.5, shape)
+        return SimpleNamespace(acc_max=acc, acc_rms=acc / 3, diverged=diverged)
+
+    ref, fitted = metrics(0.3, 0), metrics(0.2, 1)
+    sw = _Sweep(result=SimpleNamespace(metrics=ref), clearance_m=0.012, diverged=ref.diverged,
+                keep=np.ones(1, bool), speeds=[100.0, 200.0], iq=1)  # fmt: skip
+    fig = fig_table2_distributions(
+        sw, "dumitriu2016", [("identified", SimpleNamespace(metrics=fitted))]
+    )
+    fig.savefig(tmp_path / "table2.png")
+    axes = fig.axes
+    assert len(axes) == 4  # max and rms rows, one column per speed
+    for k, ax in enumerate(axes):
+        stat, speed = ("max", "rms")[k // 2], ("100", "200")[k % 2]
+        legend = [t.get_text() for t in ax.get_legend().get_texts()]
+        # Both presets, each with the seeds it kept (the diverged one left out), and the paper.
+        assert legend == ["dumitriu2016 (5 seeds)", "identified (4 seeds)", "paper, Table 2"]
+        paper = [line for line in ax.lines if line.get_label() == "paper, Table 2"][0]
+        assert list(paper.get_ydata()) == [PAPER_TABLE2["QN2"][speed][p][stat] for p in POINTS]
+        # Every kept member of both presets is drawn, none of the diverged one.
+        field = "acc_max" if stat == "max" else "acc_rms"
+        drawn = np.concatenate([line.get_ydata() for line in ax.lines if line.get_marker() == "."])
+        kept = [getattr(m, field)[1, k % 2][~m.diverged[1, k % 2]] for m in (ref, fitted)]
+        assert sorted(drawn) == sorted(np.concatenate([x.ravel() for x in kept]))
+        assert ax.get_ylim()[0] == 0.0
