@@ -460,8 +460,9 @@ def _as_if_after_a_step(carry, inputs):
     under ``vmap``, ``jvp`` or ``grad`` it starts unbatched, without a tangent, known; after one
     step it depends on the inputs. ``lax.scan`` then transforms its body once more with the
     carry's new status, at each of the nested scans and for each transformation. Measured
-    (2 cores): tracing a sweep's chunk took 2.6-3.6 s, 1.2-1.5 s with this; a gradient's program
-    5.4-6.1 s in forward mode and 8-12 s in reverse mode, 2.8-3.1 s and 5.5-6.6 s with this.
+    (2 cores): tracing a sweep's chunk took 2.6-3.6 s, 1.0-1.5 s with this; tracing and lowering
+    a gradient's program 5.4-6.1 s in forward mode and 8-12 s in reverse mode, 2.8-3.3 s and
+    5.5-6.6 s with this.
     The compiled sweep is the same program (XLA folds the selection between two equal values);
     a gradient's gains the tangents of the loop's counters (2-5 % more optimised HLO).
     """
