@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pytest
+from json_units import missing_units
 from tracing import traces
 
 import railjax
@@ -147,6 +148,7 @@ def test_cli_vary_runs_and_plots(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     assert rc == 0
     assert set(out["grid"]["c_yc"]["10000"]["c_xc"]) == {"20000", "40000"}
+    assert missing_units(out) == [] and out["units"]["c_yc"] == "N s/m"
     assert (tmp_path / "fig" / "vary_QN2_150kmh.png").stat().st_size > 0
 
 

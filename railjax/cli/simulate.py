@@ -415,7 +415,9 @@ def run(args) -> int:
             remove_checkpoint(ckpt)
 
     if args.json:
-        print_json(summary)
+        from railjax.io.json_units import with_units
+
+        print_json(with_units(summary))  # adds the varied parameters' units to the summary's
     else:
         with critical():  # a signal ends the process after the whole table, not inside it
             _print_table(summary)

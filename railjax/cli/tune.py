@@ -44,9 +44,9 @@ TUNE_UNITS: dict[str, str] = {
     "point_weights": "1",
     "n_diverged": "1",
 }
-"""Units of the ``--json`` keys that name none (:mod:`railjax.io.json_units`); the objective's
-term weights are ``"1"`` and the objective, its gradient in log coordinates and the penalties
-are in the objective's unit."""
+"""Units of the ``--json`` keys that name none (:mod:`railjax.io.json_units`), as the
+:class:`~railjax.studies.objective.Objective` states them; besides these, the term weights are
+``"1"`` and the objective and its gradient in log coordinates are in the objective's unit."""
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
