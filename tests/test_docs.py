@@ -108,15 +108,14 @@ def _argv_variants(command: str) -> list[list[str]]:
 def test_every_command_line_in_the_docs_parses():
     # The shell blocks are checked against the command line's own parser (flags, choices and
     # value types), not run: they are minutes-long jobs (timed in docs/getting-started.md).
-    from railjax.cli import build_parser
+    from railjax.cli import COMMANDS, build_parser
     from railjax.cli.common import CliError
 
     parser = build_parser()
     checked = 0
     for path in [README, *PAGES]:
         for command in _shell_commands(path):
-            if command.split()[0] not in ("track", "modes", "simulate", "paper", "tune",
-                                          "identify"):  # fmt: skip
+            if command.split()[0] not in COMMANDS:
                 continue
             for argv in _argv_variants(command):
                 try:
