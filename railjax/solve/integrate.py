@@ -116,13 +116,22 @@ class Series:
 def rk4_step(f, t, y, dt):
     """One classical Runge-Kutta step of ``dy/dt = f(t, y)``; returns ``(y_next, f(t, y))``.
 
-    The first stage is returned so that outputs at ``t`` cost no extra evaluation.
+    The first stage is returned so that outputs at ``t`` cost no extra evaluation. The four
+    stages run as one loop (``lax.scan``), so a program holds one copy of ``f`` where an unrolled
+    step held four: measured on 2 cores (a 2-member sweep chunk, a forward- and a reverse-mode
+    gradient), XLA compilation 2.4 -> 1.5 s, 14.6 -> 8.0 s and 31 -> 14 s, run time unchanged;
+    results move by round-off (the regression data agree as before, to 3e-12).
     """
-    k1 = f(t, y)
-    d1 = _derivative(k1)
-    k2 = _derivative(f(t + dt / 2, y + dt / 2 * d1))
-    k3 = _derivative(f(t + dt / 2, y + dt / 2 * k2))
-    k4 = _derivative(f(t + dt, y + dt * k3))
+
+    def stage(d_prev, c):
+        ev = f(t + c, y + c * d_prev)
+        return _derivative(ev), ev
+
+    # The first stage's increment is c * 0 = 0 (y + 0 == y, t + 0 == t).
+    c = jnp.stack([jnp.zeros_like(dt), dt / 2, dt / 2, dt])
+    _, evs = jax.lax.scan(stage, jnp.zeros_like(y), c)
+    d1, k2, k3, k4 = _derivative(evs)
+    k1 = jax.tree_util.tree_map(lambda x: x[0], evs)
     return y + dt / 6 * (d1 + 2 * k2 + 2 * k3 + k4), k1
 
 
@@ -148,24 +157,31 @@ def _phi_functions(a, k_max: int):
     norm = jnp.max(jnp.sum(jnp.abs(a), axis=0))
     s = jnp.clip(jnp.ceil(jnp.log2(jnp.maximum(norm, 1e-300))) + 1, 0, EXP_MAX_SQUARINGS)
     x = a * 2.0**-s
-    eye = jnp.eye(n, dtype=a.dtype)
-    powers = [eye]
-    for _ in range(EXP_TAYLOR_DEGREE):
-        powers.append(powers[-1] @ x)
-    phis = [
-        sum(pw / math.factorial(j + k) for j, pw in enumerate(powers)) for k in range(k_max + 1)
-    ]
+    # Loops rather than unrolled products: the program holds one copy of each (a step's
+    # operators are made once per member; an unrolled copy cost seconds of compilation).
+    factorial = jnp.asarray(
+        [float(math.factorial(i)) for i in range(EXP_TAYLOR_DEGREE + k_max + 1)]
+    )
 
-    def double(ph):
+    def taylor_term(carry, j):
+        power, sums = carry
+        sums = [sm + power / factorial[j + k] for k, sm in enumerate(sums)]
+        return (power @ x, sums), None
+
+    zero = jnp.zeros_like(a)
+    eye = jnp.eye(n, dtype=a.dtype)
+    (_, phis), _ = jax.lax.scan(
+        taylor_term, (eye, [zero] * (k_max + 1)), jnp.arange(EXP_TAYLOR_DEGREE + 1)
+    )
+
+    def double(ph, i):
         new = [ph[0] @ ph[0]]
         for k in range(1, k_max + 1):
             acc = ph[0] @ ph[k] + sum(ph[j] / math.factorial(k - j) for j in range(1, k + 1))
             new.append(acc / 2.0**k)
-        return new
+        return [jnp.where(i < s, d, p) for d, p in zip(new, ph, strict=True)], None
 
-    for i in range(EXP_MAX_SQUARINGS):
-        doubled = double(phis)
-        phis = [jnp.where(i < s, d, p) for d, p in zip(doubled, phis, strict=True)]
+    phis, _ = jax.lax.scan(double, phis, jnp.arange(EXP_MAX_SQUARINGS))
     return phis
 
 
@@ -228,20 +244,48 @@ def etdrk4_step(f, ops, t, y, dt):
     (Hochbruck & Ostermann 2010, section 2.5). The weights are ``phi``-functions of ``hL``
     (:func:`exponential_operators`, made for this ``dt``). Four evaluations of ``f`` like
     :func:`rk4_step`, plus four
-    products with fused matrices (38 x 38, 76, 76 and 228).
+    products with fused matrices (38 x 38, 76, 76 and 228); the stages run as one loop like
+    :func:`rk4_step`'s (compilation of a sweep chunk 8.2 -> 5.8 s, of a reverse-mode gradient
+    84 -> 49 s on 2 cores, with the loops of :func:`_phi_functions`).
     """
-    ev = f(t, y)
-    f0 = _derivative(ev)
+
     # Cox & Matthews' stages a, b, c with N = f - L y eliminated (exponential_operators):
     # a = y + h/2 phi_1 f0, b = a + h/2 phi_1 (fa - e^{hL/2} f0), c = e^{hL/2} (a - 2b + y)
     # + 2b - y + phi_1 (h fb - h/2 f0) (phi_1 at hL/2), and the update as one product.
-    a = y + ops["Ka"] @ f0
-    fa = _derivative(f(t + dt / 2, a))
-    b = a + ops["Kb"] @ jnp.concatenate([f0, fa])
-    fb = _derivative(f(t + dt / 2, b))
-    c = 2 * b - y + ops["Kc"] @ jnp.concatenate([a - 2 * b + y, dt * fb - dt / 2 * f0])
-    fc = _derivative(f(t + dt, c))
-    y_next = ops["Ky"] @ jnp.concatenate([y, f0, a + b, fa + fb, c, fc])
+    def argument(i, f0, a, fa, b, fb):
+        return jax.lax.switch(
+            i,
+            [
+                lambda: y,
+                lambda: y + ops["Ka"] @ f0,
+                lambda: a + ops["Kb"] @ jnp.concatenate([f0, fa]),
+                lambda: (
+                    2 * b - y + ops["Kc"] @ jnp.concatenate([a - 2 * b + y, dt * fb - dt / 2 * f0])
+                ),
+            ],
+        )
+
+    def stage(known, i):
+        f0, a, fa, b, fb = known
+        x = argument(i, f0, a, fa, b, fb)
+        ev = f(t + c[i], x)
+        d = _derivative(ev)
+        known = (
+            jnp.where(i == 0, d, f0),
+            jnp.where(i == 1, x, a),
+            jnp.where(i == 1, d, fa),
+            jnp.where(i == 2, x, b),
+            jnp.where(i == 2, d, fb),
+        )
+        return known, (x, ev)
+
+    # The four stages as one loop: the program holds the vector field once, not four times.
+    c = jnp.stack([jnp.zeros_like(dt), dt / 2, dt / 2, dt])
+    zero = jnp.zeros_like(y)
+    (f0, a, fa, b, fb), (xs, evs) = jax.lax.scan(stage, (zero,) * 5, jnp.arange(4))
+    ev = jax.tree_util.tree_map(lambda v: v[0], evs)
+    c_stage, fc = xs[3], _derivative(evs)[3]
+    y_next = ops["Ky"] @ jnp.concatenate([y, f0, a + b, fa + fb, c_stage, fc])
     return y_next, ev
 
 
@@ -272,11 +316,12 @@ def _assessor(plan: RunPlan, dt, hunting_hz) -> Assessor | None:
     return Assessor(layout, dt, hunting_hz)
 
 
-# The model as one nested program: a step's four stages (and every program with the same
-# shapes) share its trace and its batched, differentiated and partially evaluated forms, where
-# each stage used to be traced and transformed anew. XLA inlines it: the sweeps are bitwise the
-# same. Measured on 2 cores: tracing a sweep chunk 1.0-1.2 s -> 0.1-0.4 s, a forward-mode
-# gradient 2.5 -> 1.2 s, a reverse-mode one 4.7 -> 3.3 s (its gradient moves by 1 ulp).
+# The model as one nested program: every program with the same shapes shares its trace and its
+# batched, differentiated and partially evaluated forms (with the stages unrolled, each stage
+# used to be traced and transformed anew). XLA inlines it: the sweeps are bitwise the same.
+# Measured on 2 cores, stages unrolled: tracing a sweep chunk 1.0-1.2 s -> 0.1-0.4 s, a
+# forward-mode gradient 2.5 -> 1.2 s, a reverse-mode one 4.7 -> 3.3 s (its gradient moves by
+# 1 ulp).
 _evaluate_once = jax.jit(evaluate_model, static_argnames="options")
 
 
