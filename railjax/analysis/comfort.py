@@ -56,7 +56,6 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-from scipy import signal
 
 from railjax.analysis.spectra import welch_psd
 from railjax.analysis.stats import percentile
@@ -270,6 +269,8 @@ def pole_matched_sections(
     # The gain that best matches the magnitudes in the log sense (zpk2sos form k prod(z - z_i)).
     b_monic = np.abs(np.polyval(np.real(np.poly(zeros)), ejw))
     gain = np.exp(np.mean(0.5 * np.log(target) - np.log(b_monic)))
+    from scipy import signal  # here, not at import: scipy.signal takes ~1 s to import
+
     return signal.zpk2sos(zeros, np.exp(poles / fs), gain)
 
 

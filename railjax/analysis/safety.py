@@ -21,7 +21,6 @@ import sys
 import jax
 import jax.numpy as jnp
 import numpy as np
-from scipy import signal
 
 from railjax.analysis.comfort import apply_weighting
 from railjax.model.params import VehicleParams, static_wheel_load
@@ -187,6 +186,8 @@ def instability_filter(
         raise ValueError(
             f"instability band {lo:g}-{hi:g} Hz must lie inside (0, fs/2 = {fs / 2:g}) Hz"
         )
+    from scipy import signal  # here, not at import: scipy.signal takes ~1 s to import
+
     return signal.butter(order, [lo, hi], btype="bandpass", fs=fs, output="sos")
 
 

@@ -32,7 +32,6 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-from scipy import signal
 
 DEFAULT_SEGMENT_S = 8.0
 """Default Welch segment length [s]: 0.125 Hz resolution, a few segments on a 1 km run."""
@@ -91,6 +90,8 @@ def welch_psd(
     if n < 2:
         raise ValueError(f"need at least 2 samples for a spectrum, got {n}")
     nperseg = segment_length(n, fs, segment_s)
+    from scipy import signal  # here, not at import: scipy.signal takes ~1 s to import
+
     f, psd = signal.welch(
         x,
         fs=fs,
@@ -129,6 +130,8 @@ def find_peaks(
     Returns:
         :class:`Peaks` with arrays (..., k), highest level first.
     """
+    from scipy.signal import find_peaks as scipy_find_peaks  # here: ~1 s to import
+
     f = np.asarray(f, dtype=float)
     psd = np.asarray(psd, dtype=float)
     if psd.shape[-1] != f.size:
@@ -149,7 +152,7 @@ def find_peaks(
         # Work in dB so that the prominence rule does not depend on the absolute level.
         db = 10.0 * np.log10(np.where(ok, g, np.nan))
         fin = np.flatnonzero(ok)
-        i_pk, props = signal.find_peaks(db[fin], prominence=prominence_db)
+        i_pk, props = scipy_find_peaks(db[fin], prominence=prominence_db)
         keep = db[fin][i_pk] >= np.nanmax(db) - floor_db
         i_pk, proms = i_pk[keep], props["prominences"][keep]
         if i_pk.size == 0:
