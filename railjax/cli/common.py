@@ -81,15 +81,18 @@ def parameter_epilog() -> str:
 
 def add_vehicle_arguments(
     parser: argparse.ArgumentParser, *, preset_default: str | None = "dumitriu2016",
-    preset_help: str | None = None,
+    preset_help: str | None = None, group=None,
 ) -> None:  # fmt: skip
     """``--preset NAME`` and repeatable ``--set NAME=VALUE`` (SI), shared by the commands.
 
     Also ends the command's help with the list of parameter names and units, which the
     unknown-name messages point to. ``preset_default=None`` lets a command tell whether a
     preset was named (it then resolves the default itself; ``preset_help`` says what it does).
+    ``group``: an argument group of ``parser`` to list them under (default: the parser's own
+    options); the epilog is the parser's either way.
     """
-    parser.add_argument(
+    into = parser if group is None else group
+    into.add_argument(
         "--preset",
         default=preset_default,
         metavar="NAME|FILE.json",
@@ -97,7 +100,7 @@ def add_vehicle_arguments(
         or "parameter preset: a shipped name or a JSON file written by --out of railjax tune "
         "or railjax.save_preset (default: %(default)s)",
     )
-    parser.add_argument(
+    into.add_argument(
         "--set",
         action="append",
         default=[],
@@ -106,6 +109,20 @@ def add_vehicle_arguments(
         "below), e.g. --set c_yc=20e3 (default: the preset's values)",
     )
     parser.epilog = parameter_epilog()
+
+
+def add_report_arguments(parser, *, progress: bool = True) -> None:
+    """``--json`` and (``progress``) ``--no-progress``: what a command prints, and where.
+
+    ``parser``: the parser or one of its argument groups.
+    """
+    parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    if progress:
+        parser.add_argument(
+            "--no-progress",
+            action="store_true",
+            help="no progress on stderr (default: a bar on a terminal, a line every 30 s in a log)",
+        )
 
 
 def vehicle_params(args: argparse.Namespace):
@@ -298,16 +315,18 @@ def _reason(exc: OSError) -> str:
     return exc.strerror or str(exc)
 
 
-def check_output_file(option: str, path: Path | None) -> None:
+def check_output_file(option: str, path: Path | None, suffix: str | None = None) -> None:
     """Refuse (CliError), before any work, a file ``path`` that cannot be written.
 
     The proof is :func:`railjax.common.safeio.check_writable`: a temporary file created and
-    removed in its directory.
+    removed in its directory. ``suffix`` (e.g. ``".json"``): the ending ``path`` must have.
     """
     from railjax.common.safeio import NotWritableError, check_writable
 
     if path is None:
         return
+    if suffix is not None and path.suffix != suffix:
+        raise CliError(f"{option} must end in {suffix}, got {path.name!r}")
     try:
         check_writable(path)
     except NotWritableError as exc:

@@ -26,6 +26,7 @@ from pathlib import Path
 from railjax.cli.common import (
     CliError,
     add_memory_argument,
+    add_report_arguments,
     add_scenario_arguments,
     add_vehicle_arguments,
     check_output_file,
@@ -74,60 +75,79 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
             "Fisher information at the fit."
         ),
     )
-    p.add_argument(
+    _add_fit_options(p)
+    _add_track_options(p)
+    _add_run_options(p)
+    add_vehicle_arguments(p, group=p.add_argument_group("vehicle"))
+    _add_output_options(p)
+    add_memory_argument(p)
+    p.set_defaults(run=run)
+    return p
+
+
+def _add_fit_options(p: argparse.ArgumentParser) -> None:
+    """The unknowns, their ranges, the iterations and the band grid."""
+    g = p.add_argument_group("fit")
+    g.add_argument(
         "--params", nargs="+", default=None, metavar="NAME",
         help="unknowns to fit (default: conicity eps_gamma wheel_transverse_radius h_floor "
         "alignment_scale; also roll_coeff, mu, or any parameter with --bounds)",
     )  # fmt: skip
-    p.add_argument(
+    g.add_argument(
         "--bounds", action="append", default=[], metavar="NAME=LO:HI",
         help="range of an unknown, SI units (repeatable), replacing its default range",
     )  # fmt: skip
-    p.add_argument(
-        "--seeds", type=int, default=8, help="QN2 realisations per speed (default: %(default)s)"
-    )
-    p.add_argument("--seed0", type=int, default=0, help="first seed (default: %(default)s)")
-    p.add_argument(
-        "--length-m", type=float, default=1000.0,
-        help="evaluated length per run [m] (default: 1000, as railjax paper)",
-    )  # fmt: skip
-    p.add_argument(
-        "--lead-in-m", type=float, default=100.0,
-        help="run-in before the evaluated stretch [m] (default: 100)",
-    )  # fmt: skip
-    p.add_argument(
+    g.add_argument(
         "--iterations", type=int, default=15,
         help="Levenberg-Marquardt iterations per fit, at most (default: %(default)s)",
     )  # fmt: skip
-    p.add_argument(
+    g.add_argument(
         "--band-grid", default="1,2,3:25,60,120", metavar="LMIN,...:LMAX,...",
         help="synthesised wavelength bands [m] scored after the fit, the best refitted; "
         "'none' for the starting band only (--band-m, else the preset scenario's, else "
         "1-120 m) (default: %(default)s)",
     )  # fmt: skip
-    p.add_argument(
+
+
+def _add_track_options(p: argparse.ArgumentParser) -> None:
+    """The QN2 realisations and the track scenario."""
+    g = p.add_argument_group("track")
+    g.add_argument(
+        "--seeds", type=int, default=8, help="QN2 realisations per speed (default: %(default)s)"
+    )
+    g.add_argument("--seed0", type=int, default=0, help="first seed (default: %(default)s)")
+    add_scenario_arguments(g)
+
+
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    """Length and creep law of the runs."""
+    g = p.add_argument_group("run")
+    g.add_argument(
+        "--length-m", type=float, default=1000.0,
+        help="evaluated length per run [m] (default: 1000, as railjax paper)",
+    )  # fmt: skip
+    g.add_argument(
+        "--lead-in-m", type=float, default=100.0,
+        help="run-in before the evaluated stretch [m] (default: 100)",
+    )  # fmt: skip
+    g.add_argument(
         "--creep-law", choices=("polach", "kalker"), default="polach",
         help="creep law of the runs and of the linearisation (default: polach)",
     )  # fmt: skip
-    add_vehicle_arguments(p)
-    add_scenario_arguments(p)
-    p.add_argument(
+
+
+def _add_output_options(p: argparse.ArgumentParser) -> None:
+    """The preset file, the figure, and what is printed."""
+    g = p.add_argument_group("output")
+    g.add_argument(
         "--out", type=Path, default=None, metavar="FILE.json",
         help="write the identified car as a preset file for --preset (default: not written)",
     )  # fmt: skip
-    p.add_argument(
+    g.add_argument(
         "--plot", type=Path, default=None, metavar="FILE.png",
         help="write the residual per observable before/after the fit (default: none)",
     )  # fmt: skip
-    add_memory_argument(p)
-    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    p.add_argument(
-        "--no-progress",
-        action="store_true",
-        help="no progress on stderr (default: a bar on a terminal, a line every 30 s in a log)",
-    )
-    p.set_defaults(run=run)
-    return p
+    add_report_arguments(g)
 
 
 def _band_grid(text: str):
@@ -146,12 +166,8 @@ def _band_grid(text: str):
 
 
 def _check_args(args) -> None:
-    for opt, path, suffix in (("--out", args.out, ".json"), ("--plot", args.plot, ".png")):
-        if path is None:
-            continue
-        if path.suffix != suffix:
-            raise CliError(f"{opt} must end in {suffix}, got {path.name!r}")
-        check_output_file(opt, path)
+    check_output_file("--out", args.out, ".json")
+    check_output_file("--plot", args.plot, ".png")
     if args.iterations < 1:
         raise CliError(f"--iterations must be at least 1, got {args.iterations}")
     for name, v in (("--length-m", args.length_m), ("--lead-in-m", args.lead_in_m)):

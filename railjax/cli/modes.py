@@ -22,6 +22,7 @@ from pathlib import Path
 from railjax.cli.common import (
     CliError,
     add_memory_argument,
+    add_report_arguments,
     add_vary_argument,
     add_vehicle_arguments,
     check_output_file,
@@ -59,7 +60,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "parameter or its map over two (default: none)",
     )  # fmt: skip
     add_memory_argument(p)
-    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    add_report_arguments(p, progress=False)
     p.set_defaults(run=run)
     return p
 

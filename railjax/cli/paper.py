@@ -27,6 +27,7 @@ from pathlib import Path
 from railjax.cli.common import (
     CliError,
     add_memory_argument,
+    add_report_arguments,
     add_scenario_arguments,
     add_vehicle_arguments,
     check_output_dir,
@@ -104,7 +105,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "other settings are refused), or start one; results.nc is bitwise that of an "
         "uninterrupted study (default: off)",
     )  # fmt: skip
-    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    add_report_arguments(p, progress=False)
     p.add_argument("--small", action="store_true", help=argparse.SUPPRESS)
     p.set_defaults(run=run)
     return p

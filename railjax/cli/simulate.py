@@ -54,6 +54,7 @@ from railjax.cli.common import (
     CliError,
     add_distributed_arguments,
     add_memory_argument,
+    add_report_arguments,
     add_scenario_arguments,
     add_vary_argument,
     add_vehicle_arguments,
@@ -86,11 +87,58 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
             "lateral accelerations, wheelset displacements and spectral peaks."
         ),
     )
-    p.add_argument(
+    _add_run_options(p)
+    _add_track_options(p)
+    vehicle = p.add_argument_group("vehicle")
+    add_vehicle_arguments(p, group=vehicle)
+    add_vary_argument(vehicle)
+    _add_output_options(p)
+    add_memory_argument(p)
+    add_distributed_arguments(p)
+    p.set_defaults(run=run)
+    return p
+
+
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    """Speeds, length, time series, integrator and chunks of the runs."""
+    g = p.add_argument_group("run")
+    g.add_argument(
         "--speed-kmh", type=float, nargs="+", default=[100.0, 200.0], metavar="V",
         help=f"speeds [km/h], {SPEED_MIN_KMH:g}-{SPEED_MAX_KMH:g} (default: 100 200)",
     )  # fmt: skip
-    level = p.add_mutually_exclusive_group()
+    g.add_argument(
+        "--length-m", type=float, default=1000.0,
+        help="evaluated length [m] (default: %(default)g)",
+    )  # fmt: skip
+    g.add_argument(
+        "--save-rate-hz", type=float, default=100.0,
+        help="rate of the kept time series at the lowest speed [Hz] (the save grid is uniform "
+        "in distance), for spectra and --out (default: %(default)g)",
+    )  # fmt: skip
+    g.add_argument(
+        "--no-series", action="store_true",
+        help="keep no time series: metrics and the assessment only, at constant memory in the "
+        "length (no spectral peaks, no --plot)",
+    )  # fmt: skip
+    g.add_argument(
+        "--integrator", choices=("rk4", "etdrk4"), default="rk4",
+        help="time integrator: rk4 (default) or etdrk4, exponential in the linearised creep "
+        "terms: 0.25 m steps from about 90 km/h, about 2x faster than rk4 at 100 km/h, slower "
+        "above about 140 km/h (benchmarks/README.md)",
+    )  # fmt: skip
+    g.add_argument(
+        "--chunk-size", type=int, default=None, metavar="N",
+        help="members per compiled call, rounded up to a multiple of the device count: bounds "
+        "the memory, and is the unit a --checkpoint keeps (default: up to 128, fewer where "
+        "one chunk's series and tracks would take more than 512 MB: about 60 at the default "
+        "rate and length)",
+    )  # fmt: skip
+
+
+def _add_track_options(p: argparse.ArgumentParser) -> None:
+    """The track levels (a quality or explicit sigmas), the realisations, the scenario."""
+    g = p.add_argument_group("track")
+    level = g.add_mutually_exclusive_group()
     level.add_argument(
         "--quality", nargs="+", choices=_QUALITIES, default=None,
         help="UIC 518 track quality levels (default: QN2)",
@@ -100,77 +148,44 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="explicit D1-band (3-25 m) standard deviations of the alignment [mm] instead of "
         "--quality, labelled sigma=Smm (default: none, the --quality level)",
     )  # fmt: skip
-    p.add_argument(
+    g.add_argument(
         "--vmax-kmh", type=float, default=200.0,
         help="vehicle maximum speed [km/h], selects the level's sigma (default: %(default)g)",
     )  # fmt: skip
-    p.add_argument(
+    g.add_argument(
         "--seeds", type=int, default=16, help="track realisations (default: %(default)s)"
     )
-    p.add_argument(
+    g.add_argument(
         "--seed0", type=int, default=0,
         help="first seed, 0 to 2^63 - 2; seeds are seed0 .. seed0 + seeds - 1 "
         "(default: %(default)s)",
     )  # fmt: skip
-    p.add_argument(
-        "--length-m", type=float, default=1000.0,
-        help="evaluated length [m] (default: %(default)g)",
-    )  # fmt: skip
-    add_vehicle_arguments(p)
-    add_scenario_arguments(p)
-    add_vary_argument(p)
-    p.add_argument(
-        "--save-rate-hz", type=float, default=100.0,
-        help="rate of the kept time series at the lowest speed [Hz] (the save grid is uniform "
-        "in distance), for spectra and --out (default: %(default)g)",
-    )  # fmt: skip
-    p.add_argument(
-        "--integrator", choices=("rk4", "etdrk4"), default="rk4",
-        help="time integrator: rk4 (default) or etdrk4, exponential in the linearised creep "
-        "terms: 0.25 m steps from about 90 km/h, about 2x faster than rk4 at 100 km/h, slower "
-        "above about 140 km/h (benchmarks/README.md)",
-    )  # fmt: skip
-    p.add_argument(
+    add_scenario_arguments(g)
+
+
+def _add_output_options(p: argparse.ArgumentParser) -> None:
+    """Results file, figures, checkpoint, and what is printed."""
+    g = p.add_argument_group("output")
+    g.add_argument(
         "--out", type=Path, default=None, metavar="FILE.nc",
         help="write the whole sweep as a netCDF file (default: not written)",
     )  # fmt: skip
-    p.add_argument(
+    g.add_argument(
         "--plot", type=Path, default=None, metavar="DIR",
         help="write PNG figures into DIR (default: none)",
     )  # fmt: skip
-    p.add_argument(
-        "--no-series", action="store_true",
-        help="keep no time series: metrics and the assessment only, at constant memory in the "
-        "length (no spectral peaks, no --plot)",
-    )  # fmt: skip
-    add_memory_argument(p)
-    p.add_argument(
-        "--chunk-size", type=int, default=None, metavar="N",
-        help="members per compiled call, rounded up to a multiple of the device count: bounds "
-        "the memory, and is the unit a --checkpoint keeps (default: up to 128, fewer where "
-        "one chunk's series and tracks would take more than 512 MB: about 60 at the default "
-        "rate and length)",
-    )  # fmt: skip
-    p.add_argument(
+    g.add_argument(
         "--checkpoint", action="store_true",
         help="keep each finished chunk in FILE.nc.checkpoint/ beside --out, so that a killed "
         "run can --resume; deleted once --out is written (default: no checkpoint)",
     )  # fmt: skip
-    p.add_argument(
+    g.add_argument(
         "--resume", action="store_true",
         help="continue the run whose --checkpoint is beside --out (same arguments; a "
         "checkpoint of other settings is refused), or start one if there is none; the result "
         "is bitwise that of an uninterrupted run (default: off)",
     )  # fmt: skip
-    add_distributed_arguments(p)
-    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    p.add_argument(
-        "--no-progress",
-        action="store_true",
-        help="no progress on stderr (default: a bar on a terminal, a line every 30 s in a log)",
-    )
-    p.set_defaults(run=run)
-    return p
+    add_report_arguments(g)
 
 
 def checkpoint_dir(out: Path) -> Path:
@@ -300,22 +315,38 @@ def _print_assessment(r: dict) -> None:
 def run(args) -> int:
     """Execute ``railjax simulate``; returns the exit status."""
     _check_args(args)
-    from railjax.common.errors import ParameterError
-    from railjax.io.results import save_dataset, sweep_to_dataset
-    from railjax.io.summary import summarise
-    from railjax.model.spectrum import TrackError, quality_sigma
     from railjax.solve.distributed import is_main
-    from railjax.solve.plan import RunConfig, check_spectrum_length, make_plan
-    from railjax.solve.sweep import sweep
 
+    ckpt = checkpoint_dir(args.out) if args.checkpoint or args.resume else None
+    params = vehicle_params(args)
+    scenario = track_scenario(args, sigma_option=None if args.sigma_mm is None else "--sigma-mm")
+    track = scenario_track(args, scenario)
+    result = _compute(args, params, scenario, track, ckpt)
+    if not is_main():  # process 0 of a distributed run reports and writes, once
+        return 0
+    result, assessment, summary = _assess(result, params, scenario)
+    _write_outputs(args, result, params, assessment, ckpt)
+    _print_summary(args, summary)
+    return 0
+
+
+def _levels(args) -> tuple[list[float] | None, tuple[str, ...], int]:
+    """``(sigmas_m, qualities, n_levels)``: the levels of ``--sigma-mm`` or ``--quality``."""
     # An explicit sigma is run and labelled as such (sigma=2mm), never as a quality level.
     sigmas_m = None if args.sigma_mm is None else [s * 1e-3 for s in args.sigma_mm]
     qualities = tuple(args.quality or ("QN2",))
     n_levels = len(sigmas_m) if sigmas_m is not None else len(qualities)
-    ckpt = checkpoint_dir(args.out) if args.checkpoint or args.resume else None
-    params = vehicle_params(args)
-    scenario = track_scenario(args, sigma_option=None if sigmas_m is None else "--sigma-mm")
-    track = scenario_track(args, scenario)
+    return sigmas_m, qualities, n_levels
+
+
+def _compute(args, params, scenario, track, ckpt):
+    """Validate the run, log it and run the sweep (bad input: CliError)."""
+    from railjax.common.errors import ParameterError
+    from railjax.model.spectrum import TrackError, quality_sigma
+    from railjax.solve.plan import RunConfig, check_spectrum_length
+    from railjax.solve.sweep import sweep
+
+    sigmas_m, qualities, n_levels = _levels(args)
     try:
         # Validate everything cheap before saying anything, so bad input gives one line only.
         if sigmas_m is None:
@@ -328,39 +359,13 @@ def run(args) -> int:
             integrator=args.integrator,
         )
         vary = vary_grid(args)
-        sets, cars = "", [params]
-        plan = make_plan(config, params, args.speed_kmh)
-        if vary is not None:
-            from railjax.model.vary import grid_size, parameter_design, parameter_sets
-
-            # From the grid's size, before any set is built (validating one takes ~1 ms).
-            n_sets = grid_size(vary)
-            n_members = n_sets * n_levels * len(args.speed_kmh) * args.seeds
-            _check_resources(plan, n_members, args.chunk_size, n_sets)
-            cars = parameter_sets(params, parameter_design(vary))
-            sets = f"{len(cars)} parameter sets x "
-            # The sweep's plan: the finest step of the sets.
-            plan = min((make_plan(config, p, args.speed_kmh) for p in cars),
-                       key=lambda p: p.step_m)  # fmt: skip
+        cars, plan = _cars_and_plan(args, config, params, vary, n_levels)
         # Checked before the log line.
         check_spectrum_length(plan, args.speed_kmh, name="--length-m")
         n_members = len(cars) * n_levels * len(args.speed_kmh) * args.seeds
         _check_resources(plan, n_members, args.chunk_size, len(cars))
-        if is_main():
-            log(
-                f"simulate: {sets}{n_levels} track level(s) x {len(args.speed_kmh)} speed x "
-                f"{args.seeds} seeds, {args.length_m:g} m each{_processes()}"
-            )
-            note = scenario_note(scenario, "simulate: ")
-            if note:
-                log(note)
-        if ckpt is not None:
-            if ckpt.is_dir():
-                done = len(list(ckpt.glob("chunk-*.npz")))
-                log(f"simulate: resuming from {ckpt} ({done} chunk(s) done)")
-            elif args.resume:
-                log(f"simulate: no checkpoint {ckpt} yet, starting one")
-        result = sweep(
+        _log_start(args, cars, vary, n_levels, scenario, ckpt)
+        return sweep(
             params,
             speeds_kmh=args.speed_kmh,
             qualities=qualities,
@@ -383,12 +388,54 @@ def run(args) -> int:
         if ckpt is None:
             raise
         raise CliError(f"cannot write the checkpoint {ckpt}: {exc.strerror or exc}") from None
-    if not is_main():  # process 0 of a distributed run reports and writes, once
-        return 0
 
+
+def _cars_and_plan(args, config, params, vary, n_levels):
+    """``(cars, plan)``: the parameter sets of ``--vary`` (or the one car) and the sweep's plan."""
+    from railjax.solve.plan import make_plan
+
+    cars = [params]
+    plan = make_plan(config, params, args.speed_kmh)
+    if vary is not None:
+        from railjax.model.vary import grid_size, parameter_design, parameter_sets
+
+        # From the grid's size, before any set is built (validating one takes ~1 ms).
+        n_sets = grid_size(vary)
+        n_members = n_sets * n_levels * len(args.speed_kmh) * args.seeds
+        _check_resources(plan, n_members, args.chunk_size, n_sets)
+        cars = parameter_sets(params, parameter_design(vary))
+        # The sweep's plan: the finest step of the sets.
+        plan = min((make_plan(config, p, args.speed_kmh) for p in cars),
+                   key=lambda p: p.step_m)  # fmt: skip
+    return cars, plan
+
+
+def _log_start(args, cars, vary, n_levels, scenario, ckpt) -> None:
+    """The log lines before the sweep: its size, the track scenario, the checkpoint."""
+    from railjax.solve.distributed import is_main
+
+    if is_main():
+        sets = "" if vary is None else f"{len(cars)} parameter sets x "
+        log(
+            f"simulate: {sets}{n_levels} track level(s) x {len(args.speed_kmh)} speed x "
+            f"{args.seeds} seeds, {args.length_m:g} m each{_processes()}"
+        )
+        note = scenario_note(scenario, "simulate: ")
+        if note:
+            log(note)
+    if ckpt is not None:
+        if ckpt.is_dir():
+            done = len(list(ckpt.glob("chunk-*.npz")))
+            log(f"simulate: resuming from {ckpt} ({done} chunk(s) done)")
+        elif args.resume:
+            log(f"simulate: no checkpoint {ckpt} yet, starting one")
+
+
+def _assess(result, params, scenario):
+    """The result with the track scenario in its settings, its assessment and its summary."""
     import dataclasses
 
-    from railjax.solve.checkpoint import remove_checkpoint
+    from railjax.io.summary import summarise
     from railjax.studies.sweep_assessment import assess_sweep
 
     # What was applied of the preset's track scenario, in the results file and the JSON.
@@ -396,6 +443,14 @@ def run(args) -> int:
                                                    "scenario": scenario.to_dict()})  # fmt: skip
     assessment = assess_sweep(result, params)
     summary = {**summarise(result, assessment=assessment), "scenario": scenario.to_dict()}
+    return result, assessment, summary
+
+
+def _write_outputs(args, result, params, assessment, ckpt) -> None:
+    """``--plot``'s figures, then ``--out``'s results file (then the checkpoint goes)."""
+    from railjax.io.results import save_dataset, sweep_to_dataset
+    from railjax.solve.checkpoint import remove_checkpoint
+
     # Figures first: a figure that fails leaves no results file behind.
     if args.plot is not None:
         from railjax.io.plotting import plot_sweep
@@ -414,6 +469,9 @@ def run(args) -> int:
         if ckpt is not None:  # the results are safe: the chunks are no longer needed
             remove_checkpoint(ckpt)
 
+
+def _print_summary(args, summary: dict) -> None:
+    """The summary on stdout: one JSON object (``--json``) or the table."""
     if args.json:
         from railjax.io.json_units import with_units
 
@@ -422,4 +480,3 @@ def run(args) -> int:
         with critical():  # a signal ends the process after the whole table, not inside it
             _print_table(summary)
             sys.stdout.flush()
-    return 0

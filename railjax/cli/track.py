@@ -9,6 +9,7 @@ from pathlib import Path
 from railjax.cli.common import (
     CliError,
     add_memory_argument,
+    add_report_arguments,
     check_output_file,
     log,
     print_json,
@@ -79,7 +80,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="write a two-panel figure (.png) (default: none)",
     )  # fmt: skip
     add_memory_argument(p)
-    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    add_report_arguments(p, progress=False)
     p.set_defaults(run=run)
     return p
 

@@ -307,7 +307,33 @@ def sweep_to_dataset(
     lead = design_dims + ("quality", "speed", "seed")
     m = result.metrics
     data = _metric_vars(m, lead)
-    coords: dict[str, Any] = {
+    coords = _sweep_coords(result, params)
+    attrs: dict[str, Any] = {
+        "title": "railjax sweep",
+        "settings": dict(result.settings),
+        **_parameter_attrs(params),
+    }
+    if result.series is not None:
+        coords.update(_series_coords(result, design_dims))
+        data.update(_series_vars(result.series, lead, include_state))
+        if include_state:
+            coords["state_entry"] = (
+                "state_entry",
+                list(cv.STATE_NAMES),
+                {"long_name": "state entry"},
+            )
+        spectrum_coords, spectrum_vars = _sweep_spectra(result, design_dims, segment_s)
+        coords.update(spectrum_coords)
+        data.update(spectrum_vars)
+    if assessment is not None:
+        data.update(assessment.dataset_variables(lead))
+        attrs["assessment_notes"] = list(assessment.notes)
+    return xr.Dataset(data, coords=coords, attrs=attrs)
+
+
+def _sweep_coords(result, params) -> dict[str, Any]:
+    """A sweep's coordinates along quality, speed, seed and the design, and the base values."""
+    return {
         "quality": ("quality", list(result.qualities), {"long_name": "track quality level"}),
         "sigma_m": (
             "quality",
@@ -319,60 +345,58 @@ def sweep_to_dataset(
         **_design_coords(getattr(result, "design", None)),
         **_base_coords(params),
     }
-    attrs: dict[str, Any] = {
-        "title": "railjax sweep",
-        "settings": dict(result.settings),
-        **_parameter_attrs(params),
-    }
-    if result.series is not None:
-        s = result.series
-        n = np.asarray(s.acc).shape[len(design_dims) + 3]
-        plan = result.plan
-        coords["distance_m"] = (
+
+
+def _series_coords(result, design_dims) -> dict[str, Any]:
+    """The coordinates of a sweep's save grid: distance, time, evaluated, sampling rate."""
+    s = result.series
+    n = np.asarray(s.acc).shape[len(design_dims) + 3]
+    plan = result.plan
+    return {
+        "distance_m": (
             "time",
             np.arange(n) * plan.n_sub * plan.step_m,
             _attrs("m", "distance of the leading wheelset from the start of the run"),
-        )
-        coords["time_s"] = (
+        ),
+        "time_s": (
             ("speed", "time"),
             np.asarray(s.time, dtype=float)[(0,) * len(design_dims) + (0, slice(None), 0)],
             _attrs("s", "time from the start of the run"),
-        )
-        coords["evaluated"] = (
+        ),
+        "evaluated": (
             "time",
             evaluated_samples(plan, n),
             {"long_name": "sample inside the evaluated stretch"},
-        )
-        coords["sampling_rate_hz"] = (
+        ),
+        "sampling_rate_hz": (
             "speed",
             sampling_rates_hz(plan, result.speeds_kmh),
             _attrs("Hz", "sampling rate of the save grid"),
-        )
-        data.update(_series_vars(s, lead, include_state))
-        if include_state:
-            coords["state_entry"] = (
-                "state_entry",
-                list(cv.STATE_NAMES),
-                {"long_name": "state entry"},
-            )
-        f, psd, n_used = sweep_psd(result, segment_s=segment_s)
-        coords["frequency"] = ("frequency", f, _attrs("Hz", "frequency"))
-        coords["peak"] = ("peak", np.arange(1, N_PEAKS + 1), {"long_name": "peak rank by level"})
-        data["psd"] = xr.Variable(
+        ),
+    }
+
+
+def _sweep_spectra(result, design_dims, segment_s) -> tuple[dict, dict]:
+    """``(coords, variables)`` of a sweep's spectra: the PSD over seeds and its peaks."""
+    f, psd, n_used = sweep_psd(result, segment_s=segment_s)
+    coords = {
+        "frequency": ("frequency", f, _attrs("Hz", "frequency")),
+        "peak": ("peak", np.arange(1, N_PEAKS + 1), {"long_name": "peak rank by level"}),
+    }
+    data = {
+        "psd": xr.Variable(
             design_dims + ("quality", "speed", "point", "frequency"),
             psd,
             {**_psd_attrs(segment_s), "averaged_over": "non-diverged seeds"},
-        )
-        data["psd_n_members"] = xr.Variable(
+        ),
+        "psd_n_members": xr.Variable(
             design_dims + ("quality", "speed"),
             n_used.astype(np.int32),
             _attrs("1", "seeds averaged in psd"),
-        )
-        data.update(_peak_vars(f, psd, design_dims + ("quality", "speed", "point", "peak")))
-    if assessment is not None:
-        data.update(assessment.dataset_variables(lead))
-        attrs["assessment_notes"] = list(assessment.notes)
-    return xr.Dataset(data, coords=coords, attrs=attrs)
+        ),
+        **_peak_vars(f, psd, design_dims + ("quality", "speed", "point", "peak")),
+    }
+    return coords, data
 
 
 def _plan_settings(plan) -> dict[str, Any]:

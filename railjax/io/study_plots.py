@@ -166,6 +166,9 @@ def plot_campbell(result, axes=None, *, max_frequency_hz: float | None = 20.0):
     return ax_f, ax_z
 
 
+_CRITICAL_SPEED_LABEL = "linear critical speed [km/h]"
+
+
 def plot_critical_speed_map(cmap, *, speed_kmh=None, ax=None):
     """Linear critical speed over one or two varied parameters, with the operating speed(s).
 
@@ -203,23 +206,8 @@ def plot_critical_speed_map(cmap, *, speed_kmh=None, ax=None):
     unstable = np.asarray(cmap.unstable_at_v_min)
     label = {n: f"{n} [{UNITS[n]}]" for n in design.names}
     title = f"linear critical speed ({cmap.options.creep_law} creep)"
-    crit_label = "linear critical speed [km/h]"
     if len(design.names) == 1:
-        (name,) = design.names
-        x = np.asarray(design.axes[name], dtype=float)
-        order = np.argsort(x, kind="stable")
-        ax.plot(x[order], v[order], "o-", ms=4, label="critical speed")
-        if stable.any():
-            ax.plot(x[stable], np.full(stable.sum(), cmap.v_max_kmh), "^", color="C2",
-                    label=f"stable to {cmap.v_max_kmh:g} km/h")  # fmt: skip
-        if unstable.any():
-            ax.plot(x[unstable], np.full(unstable.sum(), cmap.v_min_kmh), "x", color="C3",
-                    label=f"unstable at {cmap.v_min_kmh:g} km/h")  # fmt: skip
-        for i, s in enumerate(ops):
-            ax.axhline(s, color="r", ls="--", lw=1.0, label="operating speed" if i == 0 else None)
-        ax.set_xlabel(label[name])
-        ax.set_ylabel(crit_label)
-        ax.legend(loc="best", fontsize="small")
+        _critical_speed_line(ax, cmap, v, stable, unstable, ops, label)
         ax.set_title(title)
         return ax
     nx, ny = design.names
@@ -228,36 +216,11 @@ def plot_critical_speed_map(cmap, *, speed_kmh=None, ax=None):
     if not design.is_grid:
         x, y = (np.asarray(design.axes[n], dtype=float) for n in (nx, ny))
         pts = ax.scatter(x, y, c=np.ma.masked_invalid(v), cmap=colours, s=40)
-        ax.figure.colorbar(pts, ax=ax, label=crit_label)
+        ax.figure.colorbar(pts, ax=ax, label=_CRITICAL_SPEED_LABEL)
     else:
-        ix = np.argsort(design.axes[nx], kind="stable")
-        iy = np.argsort(design.axes[ny], kind="stable")
-        x = np.asarray(design.axes[nx], dtype=float)[ix]
-        y = np.asarray(design.axes[ny], dtype=float)[iy]
-        # (n_x, n_y) grid, rows along x: transpose for pcolormesh's (rows = y) layout.
-        z = np.ma.masked_invalid(v[np.ix_(ix, iy)].T)
-        stable, unstable = stable[np.ix_(ix, iy)].T, unstable[np.ix_(ix, iy)].T
-        xe, ye = _grid_axes(ax, x, y)
-        mesh = ax.pcolormesh(xe, ye, z, shading="flat", cmap=colours)
-        ax.figure.colorbar(mesh, ax=ax, label=crit_label)
-        if min(z.shape) >= 2 and z.count() >= 4:
-            from matplotlib.ticker import MaxNLocator
-
-            lo, hi = float(z.min()), float(z.max())
-            levels = sorted({s for s in ops if lo < s < hi})
-            # Thin black contours at round speeds, leaving the operating speeds to the red ones.
-            ticks = [t for t in MaxNLocator(8).tick_values(lo, hi) if lo < t < hi]
-            ticks = [t for t in ticks if all(abs(t - s) > 1e-6 * hi for s in levels)]
-            if ticks:
-                lines = ax.contour(x, y, z, levels=ticks, colors="k", linewidths=0.6)
-                ax.clabel(lines, fmt="%g", fontsize="x-small")
-            if levels:
-                op = ax.contour(x, y, z, levels=levels, colors="r", linewidths=2.0)
-                ax.clabel(op, fmt="%g km/h", fontsize="small")
-                notes.append(f"red: {', '.join(f'{s:g}' for s in levels)} km/h")
-            notes += [f"all > {s:g} km/h" for s in ops if s <= lo]
-            notes += [f"all < {s:g} km/h" for s in ops if s >= hi]
-        x, y = np.meshgrid(x, y)
+        x, y, stable, unstable, notes = _critical_speed_heat_map(
+            ax, design, v, stable, unstable, ops, colours
+        )
     if stable.any():
         ax.plot(x[stable], y[stable], "^", color="w", mec="k",
                 label=f"stable to {cmap.v_max_kmh:g} km/h")  # fmt: skip
@@ -270,6 +233,69 @@ def plot_critical_speed_map(cmap, *, speed_kmh=None, ax=None):
     ax.set_ylabel(label[ny])
     ax.set_title("; ".join([title, *notes]))
     return ax
+
+
+def _critical_speed_line(ax, cmap, v, stable, unstable, ops, label) -> None:
+    """One varied parameter: the critical speed against it, the operating speeds dashed."""
+    (name,) = cmap.design.names
+    x = np.asarray(cmap.design.axes[name], dtype=float)
+    order = np.argsort(x, kind="stable")
+    ax.plot(x[order], v[order], "o-", ms=4, label="critical speed")
+    if stable.any():
+        ax.plot(x[stable], np.full(stable.sum(), cmap.v_max_kmh), "^", color="C2",
+                label=f"stable to {cmap.v_max_kmh:g} km/h")  # fmt: skip
+    if unstable.any():
+        ax.plot(x[unstable], np.full(unstable.sum(), cmap.v_min_kmh), "x", color="C3",
+                label=f"unstable at {cmap.v_min_kmh:g} km/h")  # fmt: skip
+    for i, s in enumerate(ops):
+        ax.axhline(s, color="r", ls="--", lw=1.0, label="operating speed" if i == 0 else None)
+    ax.set_xlabel(label[name])
+    ax.set_ylabel(_CRITICAL_SPEED_LABEL)
+    ax.legend(loc="best", fontsize="small")
+
+
+def _critical_speed_heat_map(ax, design, v, stable, unstable, ops, colours):
+    """A grid of two parameters as a heat map: ``(x, y, stable, unstable, notes)``.
+
+    ``x``, ``y``, ``stable`` and ``unstable`` come back on the sorted grid's mesh (rows along
+    y); ``notes``: what the title says about the operating speeds.
+    """
+    nx, ny = design.names
+    ix = np.argsort(design.axes[nx], kind="stable")
+    iy = np.argsort(design.axes[ny], kind="stable")
+    x = np.asarray(design.axes[nx], dtype=float)[ix]
+    y = np.asarray(design.axes[ny], dtype=float)[iy]
+    # (n_x, n_y) grid, rows along x: transpose for pcolormesh's (rows = y) layout.
+    z = np.ma.masked_invalid(v[np.ix_(ix, iy)].T)
+    stable, unstable = stable[np.ix_(ix, iy)].T, unstable[np.ix_(ix, iy)].T
+    xe, ye = _grid_axes(ax, x, y)
+    mesh = ax.pcolormesh(xe, ye, z, shading="flat", cmap=colours)
+    ax.figure.colorbar(mesh, ax=ax, label=_CRITICAL_SPEED_LABEL)
+    notes = _speed_contours(ax, x, y, z, ops) if min(z.shape) >= 2 and z.count() >= 4 else []
+    x, y = np.meshgrid(x, y)
+    return x, y, stable, unstable, notes
+
+
+def _speed_contours(ax, x, y, z, ops) -> list[str]:
+    """Contours of the critical speeds ``z``; returns what the title says of the operating ones."""
+    from matplotlib.ticker import MaxNLocator
+
+    notes: list[str] = []
+    lo, hi = float(z.min()), float(z.max())
+    levels = sorted({s for s in ops if lo < s < hi})
+    # Thin black contours at round speeds, leaving the operating speeds to the red ones.
+    ticks = [t for t in MaxNLocator(8).tick_values(lo, hi) if lo < t < hi]
+    ticks = [t for t in ticks if all(abs(t - s) > 1e-6 * hi for s in levels)]
+    if ticks:
+        lines = ax.contour(x, y, z, levels=ticks, colors="k", linewidths=0.6)
+        ax.clabel(lines, fmt="%g", fontsize="x-small")
+    if levels:
+        op = ax.contour(x, y, z, levels=levels, colors="r", linewidths=2.0)
+        ax.clabel(op, fmt="%g km/h", fontsize="small")
+        notes.append(f"red: {', '.join(f'{s:g}' for s in levels)} km/h")
+    notes += [f"all > {s:g} km/h" for s in ops if s <= lo]
+    notes += [f"all < {s:g} km/h" for s in ops if s >= hi]
+    return notes
 
 
 def plot_tuning(report: dict, axes=None):

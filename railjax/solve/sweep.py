@@ -286,47 +286,14 @@ def sweep(
     sets = [params] if design is None else parameter_sets(params, design)
     groups, plans = _grouped_plans(sets, config, speeds, plan, g_iv.size // len(speeds),
                                    group_speeds)  # fmt: skip
-    runs = []
-    for group in groups:
-        pick = np.isin(g_iv, group)
-        members = [a[pick] for a in flat]
-        chunk = _chunk(chunk_size, plans[group[0]], members[0].size, track.dx_m)
-        runs.append((pick, plans[group[0]], members, chunk))
-    settings = {
-        "qualities": list(labels),
-        "vmax_kmh": float(vmax_kmh),
-        "sigmas_m": sig.tolist(),
-        # Named only when not 1, so that the results files of plain levels read as before.
-        **({"alignment_scale": float(alignment_scale)} if alignment_scale != 1.0 else {}),
-        "speeds_kmh": speeds.tolist(),
-        "n_seeds": n_seeds,
-        "seed0": int(seed0),
-        **_config_settings(config, plan),
-        "steps_m": [plans[i].step_m for i in range(len(speeds))],
-        **dataclasses.asdict(track),
-        "vary": design.settings() if design else None,
-    }
-    store = None
-    n_chunks = [-(-members[0].size // chunk) for _, _, members, chunk in runs]
-    if checkpoint is not None:
-        # One checkpoint for all speed groups: their chunks numbered on, one key for the sweep.
-        group_plans = tuple(run_plan for _, run_plan, _, _ in runs)
-        chunks = tuple(chunk for *_, chunk in runs)
-        if len(runs) == 1:  # one group: its plan and chunk as they are
-            group_plans, chunks = group_plans[0], chunks[0]
-        store = open_checkpoint(checkpoint, model, group_plans, track, flat, chunks, settings,
-                                 sum(n_chunks))  # fmt: skip
-    firsts = np.cumsum([0, *n_chunks[:-1]])  # each group's first chunk in the checkpoint
-
-    def run(k, members):  # members of group k, in its compiled chunks
-        _, run_plan, _, chunk = runs[k]
-        return run_chunks(run_plan, track, model, members, chunk, progress, store,
-                           int(firsts[k]))  # fmt: skip
-
-    if distribute:  # each process runs whole chunks of its share; all gather the results
-        outs = distributed.run_shared([(m, c, p.n_steps) for _, p, m, c in runs], run)
-    else:
-        outs = [run(k, r[2]) for k, r in enumerate(runs)]
+    runs = _group_runs(groups, plans, g_iv, flat, chunk_size, track)
+    settings = _sweep_settings(
+        labels=labels, vmax_kmh=vmax_kmh, sig=sig, alignment_scale=alignment_scale,
+        speeds=speeds, n_seeds=n_seeds, seed0=seed0, config=config, plan=plan, plans=plans,
+        track=track, design=design,
+    )  # fmt: skip
+    store, firsts = _open_store(checkpoint, model, runs, track, flat, settings)
+    outs = _run_groups(runs, track, model, progress, store, firsts, distribute)
     metrics, series = _scatter_members([(r[0], o) for r, o in zip(runs, outs, strict=True)],
                                        g_iv.size)  # fmt: skip
     metrics, series = jax.tree_util.tree_map(
@@ -346,6 +313,65 @@ def sweep(
         design=design,
         plans=tuple(plans),
     )
+
+
+def _group_runs(groups, plans, g_iv, flat, chunk_size, track):
+    """Each speed group's ``(pick, plan, members, chunk)``: its members and compiled chunk."""
+    runs = []
+    for group in groups:
+        pick = np.isin(g_iv, group)
+        members = [a[pick] for a in flat]
+        chunk = _chunk(chunk_size, plans[group[0]], members[0].size, track.dx_m)
+        runs.append((pick, plans[group[0]], members, chunk))
+    return runs
+
+
+def _sweep_settings(*, labels, vmax_kmh, sig, alignment_scale, speeds, n_seeds, seed0, config,
+                    plan, plans, track, design) -> dict:  # fmt: skip
+    """The sweep's settings as plain values (:attr:`SweepResult.settings`, the checkpoint key)."""
+    return {
+        "qualities": list(labels),
+        "vmax_kmh": float(vmax_kmh),
+        "sigmas_m": sig.tolist(),
+        # Named only when not 1, so that the results files of plain levels read as before.
+        **({"alignment_scale": float(alignment_scale)} if alignment_scale != 1.0 else {}),
+        "speeds_kmh": speeds.tolist(),
+        "n_seeds": n_seeds,
+        "seed0": int(seed0),
+        **_config_settings(config, plan),
+        "steps_m": [plans[i].step_m for i in range(len(speeds))],
+        **dataclasses.asdict(track),
+        "vary": design.settings() if design else None,
+    }
+
+
+def _open_store(checkpoint, model, runs, track, flat, settings):
+    """``(store, firsts)``: the opened checkpoint (or ``None``), each group's first chunk in it."""
+    store = None
+    n_chunks = [-(-members[0].size // chunk) for _, _, members, chunk in runs]
+    if checkpoint is not None:
+        # One checkpoint for all speed groups: their chunks numbered on, one key for the sweep.
+        group_plans = tuple(run_plan for _, run_plan, _, _ in runs)
+        chunks = tuple(chunk for *_, chunk in runs)
+        if len(runs) == 1:  # one group: its plan and chunk as they are
+            group_plans, chunks = group_plans[0], chunks[0]
+        store = open_checkpoint(checkpoint, model, group_plans, track, flat, chunks, settings,
+                                 sum(n_chunks))  # fmt: skip
+    firsts = np.cumsum([0, *n_chunks[:-1]])  # each group's first chunk in the checkpoint
+    return store, firsts
+
+
+def _run_groups(runs, track, model, progress, store, firsts, distribute):
+    """Every group's members run in its compiled chunks: one output per group."""
+
+    def run(k, members):  # members of group k, in its compiled chunks
+        _, run_plan, _, chunk = runs[k]
+        return run_chunks(run_plan, track, model, members, chunk, progress, store,
+                           int(firsts[k]))  # fmt: skip
+
+    if distribute:  # each process runs whole chunks of its share; all gather the results
+        return distributed.run_shared([(m, c, p.n_steps) for _, p, m, c in runs], run)
+    return [run(k, r[2]) for k, r in enumerate(runs)]
 
 
 def _check_run_switches(chunk_size, progress, keep_checkpoint, group_speeds, distribute,

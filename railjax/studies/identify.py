@@ -366,23 +366,10 @@ def identify(
     scores = [{"lambda_min_m": track.lambda_min_m, "lambda_max_m": track.lambda_max_m,
                "loss": float(r @ r), "refit": True}]  # fmt: skip
     if band_grid is not None:
-        best = (float(r @ r), problem)
-        for lmin in band_grid[0]:
-            for lmax in band_grid[1]:
-                if (lmin, lmax) == (track.lambda_min_m, track.lambda_max_m):
-                    continue
-                spec = dataclasses.replace(track, lambda_min_m=float(lmin),
-                                           lambda_max_m=float(lmax))  # fmt: skip
-                trial = dataclasses.replace(problem, track=spec)
-                rt, _ = trial.evaluate(z)
-                loss = float(rt @ rt) if np.all(np.isfinite(rt)) else math.inf
-                scores.append({"lambda_min_m": float(lmin), "lambda_max_m": float(lmax),
-                               "loss": loss, "refit": False})  # fmt: skip
-                say(f"identify: band {lmin:g}-{lmax:g} m: loss {loss:.4g}")
-                if loss < best[0]:
-                    best = (loss, trial)
-        if best[1] is not problem:
-            problem = best[1]
+        trials, best = _score_band_grid(problem, z, float(r @ r), band_grid, track, say)
+        scores += trials
+        if best is not problem:
+            problem = best
             spec = problem.track
             say(f"identify: refit at band {spec.lambda_min_m:g}-{spec.lambda_max_m:g} m")
             z, r, aux, jac, more = _lm(
@@ -409,6 +396,30 @@ def identify(
         jacobian=np.asarray(jac),
         history=history,
     )
+
+
+def _score_band_grid(problem, z, loss0, band_grid, track, say):
+    """The loss at ``z`` on every other band of the grid: ``(scores, best problem)``.
+
+    ``loss0``: the loss at ``track``'s band, which a band must beat to be the best (else the
+    best is ``problem`` itself).
+    """
+    scores, best = [], (loss0, problem)
+    for lmin in band_grid[0]:
+        for lmax in band_grid[1]:
+            if (lmin, lmax) == (track.lambda_min_m, track.lambda_max_m):
+                continue
+            spec = dataclasses.replace(track, lambda_min_m=float(lmin),
+                                       lambda_max_m=float(lmax))  # fmt: skip
+            trial = dataclasses.replace(problem, track=spec)
+            rt, _ = trial.evaluate(z)
+            loss = float(rt @ rt) if np.all(np.isfinite(rt)) else math.inf
+            scores.append({"lambda_min_m": float(lmin), "lambda_max_m": float(lmax),
+                           "loss": loss, "refit": False})  # fmt: skip
+            say(f"identify: band {lmin:g}-{lmax:g} m: loss {loss:.4g}")
+            if loss < best[0]:
+                best = (loss, trial)
+    return scores, best[1]
 
 
 # --- the identified preset ---------------------------------------------------------------------

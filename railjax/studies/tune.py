@@ -187,6 +187,21 @@ def _point(problem, z, objective, validation) -> dict:
     }
 
 
+def _history(problem, run) -> list[dict]:
+    """The optimiser's steps as :attr:`TuneResult.history` records, the parameters by name."""
+    return [
+        {
+            "step": h["step"],
+            "objective": h["objective"],
+            "validation_objective": h["validation_objective"],
+            "params": problem.tunable.as_dict(h["z"]),
+            "n_diverged": int(h["aux"]["n_diverged"]),
+            "gradient": h["gradient"],
+        }
+        for h in run.history
+    ]
+
+
 def tune(
     problem: TuningProblem,
     *,
@@ -248,17 +263,7 @@ def tune(
         progress=progress,
         desc="tune",
     )
-    history = [
-        {
-            "step": h["step"],
-            "objective": h["objective"],
-            "validation_objective": h["validation_objective"],
-            "params": problem.tunable.as_dict(h["z"]),
-            "n_diverged": int(h["aux"]["n_diverged"]),
-            "gradient": h["gradient"],
-        }
-        for h in run.history
-    ]
+    history = _history(problem, run)
     h0, hb = history[0], history[run.best_step]
     initial = _point(problem, problem.tunable.z0(), h0["objective"], h0["validation_objective"])
     final = _point(problem, run.best_z, hb["objective"], hb["validation_objective"])
