@@ -15,11 +15,13 @@ to make, with :func:`configure` (the CLI calls it for itself):
 * **compilation cache** (``cache_dir``): nearly all of a short run's time is XLA compiling the
   same programs again. With a cache directory, compiled programs are kept on disk
   (``jax_compilation_cache_dir``) and a second process running the same program loads it instead
-  of compiling. Off unless asked for in the Python API; the command line uses
-  :func:`default_cache_dir` (``$XDG_CACHE_HOME/railjax/xla``, else ``~/.cache/railjax/xla``)
-  unless ``--no-cache`` or ``RAILJAX_NO_CACHE=1``; ``RAILJAX_CACHE_DIR`` names another
-  directory. Like the device count it must be set before the first computation to catch every
-  program.
+  of compiling. The command line uses :func:`default_cache_dir` (``$XDG_CACHE_HOME/railjax/xla``,
+  else ``~/.cache/railjax/xla``) unless ``--no-cache`` or ``RAILJAX_NO_CACHE=1``;
+  ``RAILJAX_CACHE_DIR`` names another directory. The Python API has no per-user default (a
+  library does not write to a home directory unasked): :func:`configure` uses ``cache_dir=`` or,
+  without it, ``RAILJAX_CACHE_DIR`` when that is set, so one variable gives a notebook, a script
+  and the command lines they start one cache. Like the device count it must be set before the
+  first computation to catch every program.
 * **several processes** (``distributed=True``): :func:`jax.distributed.initialize` joins this
   process to a run over several processes or hosts, also only before JAX's first computation
   (:mod:`railjax.solve.distributed`); sweeps then split their members by process.
@@ -100,7 +102,7 @@ def configure(
     max_steps: int | None = None,
     max_total_steps: int | None = None,
     distributed=None,
-    cache_dir: str | os.PathLike | None = None,
+    cache_dir: str | os.PathLike | bool | None = None,
 ) -> RuntimeInfo:
     """Turn on float64 and, if asked, split the CPU into ``host_devices`` XLA devices.
 
@@ -120,8 +122,10 @@ def configure(
             ``None``/``False``: this process alone. Raises :class:`ConfigError` when it cannot join.
         cache_dir: directory of the persistent compilation cache (created if missing): compiled
             programs are stored there and loaded by later processes instead of compiled again.
-            ``None`` leaves the cache as it is (off unless set before); see
-            :func:`default_cache_dir` for the command line's default.
+            ``None``: ``RAILJAX_CACHE_DIR`` if set (and ``RAILJAX_NO_CACHE`` is not), else the
+            cache is left as it is (off unless set before); ``False``: left as it is whatever
+            the environment says (``--no-cache``). See :func:`default_cache_dir` for the
+            command line's default.
 
     The three limits hold for the process until changed again; ``None`` leaves one as it is
     (``railjax.common.resources.set_limits(max_memory_gb=None)`` restores the default), and
@@ -139,7 +143,11 @@ def configure(
     guard = resources.set_limits(**{k: v for k, v in given.items() if v is not None})
     if float64:
         jax.config.update("jax_enable_x64", True)
-    if cache_dir is not None:
+    if cache_dir is None:
+        cache_dir = _cache_dir_from_environment()
+    if cache_dir is True:
+        raise ConfigError("cache_dir must be a directory, None or False, got True")
+    if cache_dir is not None and cache_dir is not False:
         _enable_cache(cache_dir)
     if count is not None and jax.config.jax_num_cpu_devices != count:
         try:
@@ -176,13 +184,20 @@ def default_cache_dir() -> str | None:
     """
     if os.environ.get(ENV_NO_CACHE, "").strip() not in ("", "0"):
         return None
-    given = os.environ.get(ENV_CACHE_DIR, "").strip()
+    given = _cache_dir_from_environment()
     if given:
         return given
     base = os.environ.get("XDG_CACHE_HOME", "").strip() or os.path.join(
         os.path.expanduser("~"), ".cache"
     )
     return os.path.join(base, "railjax", "xla")
+
+
+def _cache_dir_from_environment() -> str | None:
+    """``RAILJAX_CACHE_DIR`` unless ``RAILJAX_NO_CACHE`` is on; ``None`` when not set."""
+    if os.environ.get(ENV_NO_CACHE, "").strip() not in ("", "0"):
+        return None
+    return os.environ.get(ENV_CACHE_DIR, "").strip() or None
 
 
 def usable_cache_dir() -> str | None:

@@ -6,6 +6,7 @@ Monte Carlo objective against finite differences is docs/api.md's own snippet (`
 """
 
 import json
+import os
 import subprocess
 import sys
 
@@ -261,3 +262,31 @@ def test_sweep_on_one_device_of_several_cores_warns():
     assert message.startswith("railjax sweeps run on 1 of 8 cores")
     assert "railjax.configure(host_devices='all')" in message
     assert res["again"] == [] and res["one"] == []  # once per process; one core: silent
+
+
+def test_configure_takes_the_cache_directory_from_the_environment(tmp_path):
+    # RAILJAX_CACHE_DIR gives a script or notebook (configure() without cache_dir) the cache the
+    # command lines use; RAILJAX_NO_CACHE or cache_dir=False wins; neither set: no cache.
+    # Programs compiled then land in that directory.
+    code = (
+        "import json, jax, jax.numpy as jnp, railjax\n"
+        "import sys; info = railjax.configure(**eval(sys.argv[1]))\n"
+        "jax.jit(lambda x: jnp.sin(x) * 2.0)(jnp.ones(3)).block_until_ready()\n"
+        "print(json.dumps(info.cache_dir))\n"
+    )
+    cache = tmp_path / "xla"
+    ours = ("RAILJAX_CACHE_DIR", "RAILJAX_NO_CACHE", "JAX_COMPILATION_CACHE_DIR")
+    base = {k: v for k, v in os.environ.items() if k not in ours}
+    off = {"RAILJAX_CACHE_DIR": str(tmp_path / "off")}
+    runs = {"given": ({"RAILJAX_CACHE_DIR": str(cache)}, {}),
+            "off": ({**off, "RAILJAX_NO_CACHE": "1"}, {}),
+            "refused": (off, {"cache_dir": False}),  # what --no-cache passes
+            "unset": ({}, {})}  # fmt: skip
+    seen = {}
+    for name, (extra, kwargs) in runs.items():
+        out = subprocess.run([sys.executable, "-c", code, repr(kwargs)], env={**base, **extra},
+                             capture_output=True, text=True, timeout=120, check=False)  # fmt: skip
+        assert out.returncode == 0, out.stderr
+        seen[name] = json.loads(out.stdout)
+    assert seen == {"given": str(cache), "off": None, "refused": None, "unset": None}
+    assert any(cache.iterdir()) and not (tmp_path / "off").exists()

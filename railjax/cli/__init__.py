@@ -78,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             configure(host_devices=os.environ.get("RAILJAX_HOST_DEVICES") or "all",
                       distributed=cluster_spec(args),
-                      cache_dir=None if args.no_cache else usable_cache_dir())  # fmt: skip
+                      cache_dir=False if args.no_cache else usable_cache_dir())  # fmt: skip
         except (CliError, ConfigError) as exc:
             return emit_error(str(exc))
         try:
