@@ -32,9 +32,16 @@ SPREAD = {
 }
 
 
+# Independent runs that repeat a file's problem at the same sizes: run on that file's worker after
+# it, they load its compiled programs from the cache instead of compiling them beside it.
+AFTER = {"test_notebook_runs[04_identify_paper_parameters.ipynb]": "test_identify.py"}
+
+
 def pytest_collection_modifyitems(config, items):
     for item in items:
-        if item.path.name not in SPREAD:
+        if item.name in AFTER:
+            item.add_marker(pytest.mark.xdist_group(AFTER[item.name]))
+        elif item.path.name not in SPREAD:
             item.add_marker(pytest.mark.xdist_group(item.path.name))
 
 
