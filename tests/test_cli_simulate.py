@@ -199,7 +199,12 @@ def test_compilation_cache_is_filled_once_and_then_only_read(tmp_path):
     second = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
     assert sorted(p.name for p in cache.iterdir()) == entries  # nothing compiled again
     assert json.loads(second.stdout) == json.loads(first.stdout)
+    # --no-cache: a command that compiles some forty small programs (a second `modes` would
+    # compile its eigenvalue programs again, 12 s) leaves no cache behind.
     off = tmp_path / "off"
     env_off = {**env, "RAILJAX_CACHE_DIR": str(off)}
-    subprocess.run([*cmd, "--no-cache"], env=env_off, capture_output=True, check=True)
+    track = [sys.executable, "-m", "railjax", "track", "--json", "--no-cache"]
+    subprocess.run(track, env=env_off, capture_output=True, check=True)
     assert not off.exists()
+    subprocess.run(track[:-1], env=env_off, capture_output=True, check=True)
+    assert any(off.iterdir())  # the same command without --no-cache does write the cache
