@@ -141,10 +141,11 @@ def _calls(code: str):
 
 
 def test_the_api_guide_examples_not_run_here_call_the_api_as_it_is():
-    # Tuning, identification and the multi-host sweep take minutes to hours at the sizes printed;
-    # they are run at reduced size by tests/test_tune.py, test_identify.py and
-    # test_distributed.py. Here every name they import and every keyword they pass is checked
-    # against the API, so that the printed text cannot drift from it.
+    # Tuning, identification and the multi-host sweep take minutes to hours at the sizes printed.
+    # The identification example itself runs at reduced size in tests/test_identify.py; the
+    # tuning and multi-host ones are exercised by test_tune.py and test_distributed.py through
+    # the same calls. Here every name they import and every keyword they pass is checked against
+    # the API, so that the printed text cannot drift from it.
     import importlib
     import inspect
 

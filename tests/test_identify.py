@@ -310,3 +310,26 @@ def test_settings_object_and_keywords_are_one_definition(params):
     # The runner's own keywords are not settings, and no setting is spelt twice.
     runner = set(inspect.signature(railjax.identify).parameters) - {"settings", "changes"}
     assert runner.isdisjoint({f.name for f in dataclasses.fields(S)} - {"unknowns"})
+
+
+def test_api_guide_identification_example_runs_at_reduced_size(params, tmp_path, monkeypatch):
+    # docs/api.md's identification example as printed, at this module's sizes (its programs are
+    # compiled already) and without the band search: fits, reports and writes its preset.
+    import re
+    from pathlib import Path
+
+    api = (Path(__file__).resolve().parents[1] / "docs" / "api.md").read_text()
+    (code,) = [b for b in re.findall(r"```python\n(.*?)```", api, re.S) if "railjax.identify(" in b]
+    small = "length_m=60.0, lead_in_m=40.0, band_grid=None, iterations=2,"
+    sizes = {"n_seeds=8,": "n_seeds=3,", "length_m=1000.0,": small}
+    for printed, reduced in sizes.items():
+        assert code.count(printed) == 1, printed
+        code = code.replace(printed, reduced)
+    monkeypatch.chdir(tmp_path)
+    namespace = {"railjax": railjax, "params": params}  # as the guide's first example leaves them
+    exec(compile(code, "docs/api.md", "exec"), namespace)  # noqa: S102
+    result = namespace["result"]
+    assert tuple(result.problem.names) == UNKNOWNS and result.loss < result.loss_start
+    assert all(np.isfinite(list(result.values.values())))
+    saved = railjax.load_preset(tmp_path / "identified.json")
+    assert float(saved.contact.conicity) == pytest.approx(result.values["conicity"], rel=1e-12)
