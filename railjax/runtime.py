@@ -145,8 +145,8 @@ def configure(
         jax.config.update("jax_enable_x64", True)
     if cache_dir is None:
         cache_dir = _cache_dir_from_environment()
-    if cache_dir is True:
-        raise ConfigError("cache_dir must be a directory, None or False, got True")
+    if cache_dir is True or not isinstance(cache_dir, (str, os.PathLike, type(None), bool)):
+        raise ConfigError(f"cache_dir must be a directory, None or False, got {cache_dir!r}")
     if cache_dir is not None and cache_dir is not False:
         _enable_cache(cache_dir)
     if count is not None and jax.config.jax_num_cpu_devices != count:

@@ -291,5 +291,6 @@ def test_configure_takes_the_cache_directory_from_the_environment(tmp_path):
         seen[name] = json.loads(out.stdout)
     assert seen == {"given": str(cache), "off": None, "refused": None, "unset": None}
     assert any(cache.iterdir()) and not (tmp_path / "off").exists()
-    with pytest.raises(railjax.ConfigError, match="cache_dir must be a directory, None or False"):
-        railjax.configure(cache_dir=True)
+    for bad in (True, 5, ["dir"]):
+        with pytest.raises(railjax.ConfigError, match="cache_dir must be a directory, None or"):
+            railjax.configure(cache_dir=bad)
