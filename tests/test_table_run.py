@@ -98,6 +98,7 @@ def test_a_cone_on_a_knife_edge_runs_as_the_linear_model_with_its_effective_coni
     table = tb.build_table(assembly, half_range_m=6e-3, step_m=0.1e-3, smoothing_m=0.0)
     assert rt.flange_onset(table) == np.inf  # no flange: the dead-band spring stays
     cone_car = railjax.with_table(car, table)
+    assert float(cone_car.wheel_rail.flange_from_table) == 0.0
     c = cone_car.contact
     lam_eff = lam / (1.0 - lam * float(c.r0) / float(c.e0))
     assert float(c.conicity) == pytest.approx(lam_eff, rel=2e-3)
@@ -277,7 +278,7 @@ def test_the_command_line_runs_the_profile_cars(capsys, tmp_path, preset, critic
     doc = json.loads(capsys.readouterr().out)
     assert doc["contact_geometry"].startswith("table, linearised by its tangent at u = 0")
     # The tangent at u = 0 of S1002/60E1 1:40 is steep (the smoothed contact jump at 0.25 mm:
-    # a local conicity of 0.56), hence low linear critical speeds (82.2 and 131.2 km/h), against
+    # a local conicity of 0.56), hence low linear critical speeds (81.0 and 128.5 km/h), against
     # 217.9 and 292.2 km/h for the same cars linearised at 3 mm (docs/geometry.md).
     assert critical_kmh[0] < doc["critical_speed_kmh"] < critical_kmh[1]
     argv = ["simulate", "--preset", preset, "--speed-kmh", "160", "--seeds", "1", "--length-m",

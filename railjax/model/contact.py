@@ -156,7 +156,11 @@ def creepages(params, u, du, dy_w, yaw_w, dyaw_w, spin_w, speed, options, *, sin
 
 
 def _table_creepages(params, u, du, dy_w, yaw_w, dyaw_w, spin_w, speed, options, tc):
-    """:func:`creepages` with the geometry of the table (docs/geometry.md §3)."""
+    """:func:`creepages` with the geometry of the table (docs/geometry.md §3).
+
+    ``u, du`` are relative to the rails, deflected or not; ``dy_w`` is the wheelset's velocity
+    relative to the rail's material at the contact (the absolute one less the deflection rate).
+    """
     c = params.contact
     side = _side()
     if tc is None:
@@ -176,25 +180,40 @@ def _table_creepages(params, u, du, dy_w, yaw_w, dyaw_w, spin_w, speed, options,
 
 
 def table_contact_at(params, u, cells=None):
-    """The geometry table of ``params`` at ``u`` (...) [m], held beyond the flange clearance.
+    """The geometry table of ``params`` for the wheelset displaced by ``u`` (...) [m].
+
+    Looked up at the displacement relative to the rails as they give way laterally
+    (:func:`~railjax.model.wheelrail.runtime.rail_contact`; the same ``u`` for a table
+    without a flange), held beyond the table's end (or the clearance).
 
     ``cells``: the table's :class:`~railjax.model.wheelrail.runtime.TableCells`, computed once
     per run (:func:`railjax.model.dynamics.prepare`); from ``params`` when omitted.
     """
-    from railjax.model.wheelrail.runtime import lookup
+    return _table_on_rails(params, u, jnp.zeros_like(jnp.asarray(u, dtype=jnp.float64)),
+                           cells)[0]  # fmt: skip
 
-    return lookup(params.wheel_rail if cells is None else cells, u, params.track.clearance)
+
+def _table_on_rails(params, u, du, cells):
+    """``(TableContact, u_c, du_c)``: the table where the wheel meets the deflected rails."""
+    from railjax.model.wheelrail.runtime import lookup, rail_contact, table_cells
+
+    if cells is None:
+        cells = table_cells(params.wheel_rail, params)
+    u_c, rate = rail_contact(cells, u)
+    return lookup(cells, u_c), u_c, rate * du
 
 
 def wheelset_roll_rate(params, u, du, cells=None):
     """(...) wheelset roll rate ``droll_w`` [rad/s] of the contact geometry at ``u``, rate ``du``.
 
-    Linear: ``roll_coeff du / e0`` (docs/contact.md §1); a table: ``(d roll / d u) du``.
+    Linear: ``roll_coeff du / e0`` (docs/contact.md §1); a table: ``(d roll / d u_c) du_c``,
+    at the displacement relative to the deflected rails.
     """
     if params.wheel_rail is None:
         c = params.contact
         return c.roll_coeff * du / c.e0
-    return table_contact_at(params, u, cells).droll_du * du
+    tc, _, du_c = _table_on_rails(params, u, du, cells)
+    return tc.droll_du * du_c
 
 
 def flange_force(params, u, options):
@@ -430,14 +449,26 @@ def wheelset_forces(
             params, u, du, dy_w, yaw_w, dyaw_w, spin_w, speed, options, sin_cos_gamma=sin_cos
         )
     else:  # the table's geometry and its patch per wheel (docs/geometry.md §3)
-        tc = table_contact_at(params, u, table_cells)
+        tc, u_c, du_c = _table_on_rails(params, u, du, table_cells)
         gamma, sin_cos = None, (tc.sin_gamma, tc.cos_gamma)
+        # Against the rails' material, which moves at the deflection rate du - du_c.
         xi_x, xi_y, spin = creepages(
-            params, u, du, dy_w, yaw_w, dyaw_w, spin_w, speed, options, table_contact=tc
+            params,
+            u_c,
+            du_c,
+            dy_w - (du - du_c),
+            yaw_w,
+            dyaw_w,
+            spin_w,
+            speed,
+            options,
+            table_contact=tc,
         )
         patch = dataclasses.replace(patch, a0=tc.a0, b0=tc.b0, c11=tc.c11, c22=tc.c22,
                                     c23=tc.c23, q0=tc.n_ref)  # fmt: skip
     y_flange = flange_force(params, u, options)
+    if params.wheel_rail is not None:  # a table's own flange guides: no dead-band spring too
+        y_flange = (1.0 - params.wheel_rail.flange_from_table) * y_flange
     if options.flange_roll_sign == "consistent":
         flange_moment = -c.r0 * y_flange
     elif options.flange_roll_sign == "printed":

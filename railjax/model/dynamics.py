@@ -93,7 +93,7 @@ def prepare(params: VehicleParams) -> PreparedModel:
         inv_mass=1.0 / m.mass,
         patch=contact_patch(params),
         delays=wheelset_delays(params),
-        table=None if params.wheel_rail is None else table_cells(params.wheel_rail),
+        table=None if params.wheel_rail is None else table_cells(params.wheel_rail, params),
     )
 
 

@@ -24,16 +24,21 @@ patch with its Kalker coefficients per wheel (semi-axes tabulated at the normal 
 of the contact forces stay the nominal ``e0`` and ``r0`` (docs/contact.md §3), taken from the
 table's centred wheelset when the table is attached (:func:`with_table`).
 
-Flange (model choice, stated): the lookup is held at ``|u| = clearance / 2`` and beyond it the
-dead-band spring of docs/contact.md §5 (the lateral rail flexibility ``k_yr`` in series with a
-rigid flange) acts, as in the linear model; ``with_table`` sets the clearance where the table's
-flange contact begins (the contact angle passes :data:`FLANGE_ANGLE_RAD`). The table's flange
-part is therefore not used, and nothing is counted twice. Why not the flange from the table:
-with this model's kinematic wheelset roll, the roll balance of docs/contact.md §3 has the
-determinant ``r0 sin(g1 + g2) - 2 e0 cos g1 cos g2``, which passes through zero near
-``g1 = 73 deg`` (and gives negative loads once ``tan g1 > e0 / r0``, 58 deg): flange angles of
-65-70 deg need the normal load from an elastic contact or the lateral rail constraint, not from
-the roll balance.
+Flange (model choice, stated; docs/geometry.md §5): where the table covers the flange (a
+contact angle passes :data:`FLANGE_ANGLE_RAD`), the flange is the table's: the lookup runs to the
+table's end, the normal load of the flange contact and its ``N sin(gamma)`` guide the wheelset,
+and the dead-band spring of docs/contact.md §5 is off (nothing counted twice). The rails give way
+laterally in series with the contact: the wheelset meets them at ``u_c`` with
+``u_c + G(u_c) / k_yr = u`` (:func:`rail_contact`), ``G`` the lateral force of the wheelset on
+the track at its creep-free loads (:func:`lateral_resultant`), the same ``k_yr`` that is the
+dead-band spring's stiffness in the linear model (there in series with a rigid flange). Both rails
+shift together (one ``u`` per table: the gauge widening is not modelled), and the creepages are
+taken against the rails' moving material. The root is taken on the branch where ``G`` rises: past
+the flange's peak force the wheel climbs (S1002/60E1 1:40: 332 kN at u_c = 6.65 mm; the other
+wheel's normal load has reached zero before, at about 190 kN, which ends a run as a lifted wheel,
+:mod:`railjax.solve.integrate`). A table without a flange (a cone on a knife-edge rail) is held at
+``|u| = clearance / 2`` with the dead-band spring beyond, as the linear model, and its rails do not
+give way.
 """
 
 from __future__ import annotations
@@ -85,7 +90,7 @@ class Origin:
 
 @functools.partial(
     jax.tree_util.register_dataclass,
-    data_fields=["u0", "step", "values", "slopes", "q0_n"],
+    data_fields=["u0", "step", "values", "slopes", "q0_n", "flange_from_table"],
     meta_fields=["origin"],
 )
 @dataclasses.dataclass(frozen=True)
@@ -100,6 +105,10 @@ class RunTable:
             ``c23`` [1] per wheel, and the wheelset ``roll`` [rad].
         slopes: (n, 17) node derivatives ``d values / d u`` [1/m times the column's unit].
         q0_n: () static wheel load the Hertz semi-axes were computed for [N].
+        flange_from_table: () 1.0 where the table covers the flange (a contact angle passes
+            :data:`FLANGE_ANGLE_RAD`): its flange guides the wheelset, with the rail's lateral
+            compliance in series; 0.0 for a tread-only table (a cone on a knife-edge rail),
+            held at the clearance with the dead-band spring beyond, as the linear model.
         origin: the preset block it was built from (:class:`Origin`; metadata).
     """
 
@@ -108,6 +117,7 @@ class RunTable:
     values: Any
     slopes: Any
     q0_n: Any
+    flange_from_table: Any
     origin: Origin = Origin()
 
     @property
@@ -165,7 +175,9 @@ def run_table(table, origin=None) -> RunTable:
     if origin is None:
         origin = _settings_block(table.settings)
     return RunTable(u0=f64(u[0]), step=f64(u[1] - u[0]), values=f64(values), slopes=f64(slopes),
-                    q0_n=f64(table.settings["q0_n"]), origin=Origin(origin))  # fmt: skip
+                    q0_n=f64(table.settings["q0_n"]),
+                    flange_from_table=f64(float(math.isfinite(flange_onset(table)))),
+                    origin=Origin(origin))  # fmt: skip
 
 
 def _settings_block(settings) -> dict | None:
@@ -197,43 +209,191 @@ class TableCells:
         coefficients: (n - 1, 4, 17) per cell the coefficients of ``t^0 .. t^3`` of each
             column, ``t`` in [0, 1] across the cell.
         q0_n: () as :class:`RunTable`.
+        hold_m: () ``|u|`` beyond which the lookup is held [m]: the table's last node where it
+            covers the flange, else half the flange clearance (module docstring).
+        resultant: (n - 1, 4) or ``None``: the cubic of the creep-free lateral resultant
+            ``G(u)`` [N] (:func:`lateral_resultant`), which sets the rail deflection.
+        compliance: () or ``None``: ``flange_from_table / k_yr`` [m/N], the lateral rail
+            compliance in series with the contact (zero for a table without a flange).
+        peak_m: (2,) or ``None``: the nodes of the least and the greatest ``G`` [m], the ends
+            of the branch on which the wheelset stays on its rails.
+        branch: ``(first, spacing, brackets)`` or ``None``, to start the rail balance's solve
+            (:func:`rail_contact`): per cell ``k`` of the uniform grid ``first + k spacing``
+            [m] over the range of ``x + compliance G(x)`` (continued with slope 1 beyond the
+            branch's ends, so that it rises), ``brackets`` (2n - 1, 4) the nodes ``x_lo, x_hi``
+            [m] that bracket the root of every ``u`` in it and their ``x + compliance G`` [m].
     """
 
     u0: Any
     step: Any
     coefficients: Any
     q0_n: Any
+    hold_m: Any
+    resultant: Any = None
+    compliance: Any = None
+    peak_m: Any = None
+    branch: Any = None
 
 
-def table_cells(table: RunTable) -> TableCells:
+def _hermite_cells(y, m, h):
+    """(n - 1, 4, ...) coefficients of ``t^0 .. t^3`` per cell from node values and slopes."""
+    y0, y1 = y[..., :-1, :], y[..., 1:, :]
+    m0, m1 = m[..., :-1, :] * h, m[..., 1:, :] * h
+    c2 = 3.0 * (y1 - y0) - 2.0 * m0 - m1
+    c3 = 2.0 * (y0 - y1) + m0 + m1
+    return jnp.stack([y0, m0, c2, c3], axis=-2)
+
+
+def _hold(table, clearance):
+    """``|u|`` [m] where the lookup is held: the table's end, or the clearance's half."""
+    end = jnp.minimum(-table.u0, table.u0 + table.step * (table.n_points - 1))
+    return jnp.where(table.flange_from_table > 0.0, end, 0.5 * clearance)
+
+
+def table_cells(table: RunTable, params=None) -> TableCells:
     """The cubic Hermite polynomial of every cell (once per parameter set, in ``prepare``).
 
     One gather of a cell's coefficients and Horner's rule then give every column at ``u``:
     the interpolant of :func:`railjax.model.interp.hermite_uniform`, differentiable with respect
-    to the table's values and slopes.
+    to the table's values and slopes. With ``params`` (the car the table runs in), also the
+    cubic of the lateral resultant and the rail compliance of :func:`rail_contact`; without
+    them the lookup is held at the table's end (a table that covers the flange) or at
+    ``u = +/- clearance / 2`` of ``params``.
     """
+    from railjax.model.params import static_wheel_load
+
     h = table.step
-    y0, y1 = table.values[..., :-1, :], table.values[..., 1:, :]
-    m0, m1 = table.slopes[..., :-1, :] * h, table.slopes[..., 1:, :] * h
-    c2 = 3.0 * (y1 - y0) - 2.0 * m0 - m1
-    c3 = 2.0 * (y0 - y1) + m0 + m1
-    return TableCells(u0=table.u0, step=h, coefficients=jnp.stack([y0, m0, c2, c3], axis=-2),
-                      q0_n=table.q0_n)  # fmt: skip
+    coefficients = _hermite_cells(table.values, table.slopes, h)
+    if params is None:
+        hold = jnp.minimum(-table.u0, table.u0 + h * (table.n_points - 1))
+        return TableCells(u0=table.u0, step=h, coefficients=coefficients, q0_n=table.q0_n,
+                          hold_m=hold)  # fmt: skip
+    c = params.contact
+
+    def resultant(values):
+        return lateral_resultant(values[..., _SIN], values[..., _COS], c.r0, c.e0,
+                                 static_wheel_load(params))  # fmt: skip
+
+    g, dg = jax.jvp(resultant, (table.values,), (table.slopes,))
+    nodes = table.u0 + h * jnp.arange(table.n_points)
+    compliance = table.flange_from_table / params.track.k_yr
+    peak = jnp.stack([nodes[jnp.argmin(g)], nodes[jnp.argmax(g)]])
+    along = nodes + compliance * g
+    ends = jnp.stack([along[jnp.argmin(g)], along[jnp.argmax(g)]])
+    along = jnp.where(nodes < peak[0], ends[0] + (nodes - peak[0]),
+                      jnp.where(nodes > peak[1], ends[1] + (nodes - peak[1]), along))  # fmt: skip
+    grid = jnp.linspace(along[0], along[-1], 2 * table.n_points)
+    below = jnp.clip(jnp.searchsorted(along, grid, side="right") - 1, 0, table.n_points - 1)
+    i_lo, i_hi = below[:-1], jnp.minimum(below[1:] + 1, table.n_points - 1)
+    brackets = jnp.stack([nodes[i_lo], nodes[i_hi], along[i_lo], along[i_hi]], axis=-1)
+    branch = (grid[0], grid[1] - grid[0], brackets)
+    return TableCells(
+        u0=table.u0, step=h, coefficients=coefficients, q0_n=table.q0_n,
+        hold_m=_hold(table, params.track.clearance),
+        resultant=_hermite_cells(g[:, None], dg[:, None], h)[..., 0],
+        compliance=compliance, peak_m=peak, branch=branch,
+    )  # fmt: skip
+
+
+def lateral_resultant(sin_gamma, cos_gamma, r0, e0, q0):
+    """(...) ``G`` [N]: lateral force of a wheelset on the track at its creep-free loads.
+
+    ``G = sum_i side_i N_i sin(gamma_i)`` with ``N`` from the vertical and roll balances of
+    docs/contact.md §3 at ``Ty = 0`` and no moment but the loads' own (the roll balance's
+    closed form, :func:`railjax.model.contact.solve_normal_loads`). Odd in ``u`` for symmetric
+    profiles; its rise at the flange is the flange's guiding force.
+
+    Args:
+        sin_gamma: (..., 2) sine of the contact angle per wheel [1].
+        cos_gamma: (..., 2) its cosine [1].
+        r0: rolling radius, the vertical lever arm [m].
+        e0: half the contact distance, the lateral lever arm [m].
+        q0: static wheel load [N].
+    """
+    s1, s2, c1, c2 = sin_gamma[..., 0], sin_gamma[..., 1], cos_gamma[..., 0], cos_gamma[..., 1]
+    a21, a22 = e0 * c1 - r0 * s1, r0 * s2 - e0 * c2
+    det = c1 * a22 - c2 * a21
+    n1 = 2.0 * q0 * a22 / det
+    n2 = -a21 * 2.0 * q0 / det
+    return n1 * s1 - n2 * s2
+
+
+RAIL_NEWTON_STEPS = 2
+"""Newton steps of the rail balance (:func:`rail_contact`) inside its bracket, before the final
+one: residual 4e-7 m after one step, 6e-11 m after two, 5e-17 m after three (the final one) over
+the presets' tables to the lifted wheel (test_table_flange checks it against a brentq root)."""
+
+
+def _resultant_at(cells, u):
+    """``(G, dG/du)`` (...) of the resultant's cubic at ``u``, held beyond ``hold_m``."""
+    s = (jnp.clip(u, -cells.hold_m, cells.hold_m) - cells.u0) / cells.step
+    i = jnp.clip(jnp.floor(s).astype(jnp.int32), 0, cells.resultant.shape[0] - 1)
+    t = s - i.astype(s.dtype)
+    c = cells.resultant[i]
+    g = ((c[..., 3] * t + c[..., 2]) * t + c[..., 1]) * t + c[..., 0]
+    dg = ((3.0 * c[..., 3] * t + 2.0 * c[..., 2]) * t + c[..., 1]) / cells.step
+    return g, jnp.where(jnp.abs(u) < cells.hold_m, dg, 0.0)
+
+
+def rail_contact(cells: TableCells, u):
+    """``(u_c, du_c/du)`` (...): the wheelset's displacement relative to the deflected rails.
+
+    The rails give way laterally under the wheelset's lateral force, the stiffness ``k_yr`` in
+    series with the contact (docs/geometry.md §3): ``u_c + compliance G(u_c) = u``, ``G`` the
+    creep-free resultant (:func:`lateral_resultant`). The root is sought on the branch where
+    ``G`` rises, between 0 and the flange's peak force (``peak_m``): beyond the peak the wheel
+    climbs its flange (the non-flanging wheel has lifted before that, which ends the run).
+    Started in a bracket of one or two grid cells, :data:`RAIL_NEWTON_STEPS` Newton steps kept
+    inside it, then one Newton step outside the iteration that gives the value its derivatives:
+    the implicit function's, ``du_c/du = 1 / (1 + compliance G')``, and those with respect to
+    the table and ``k_yr``. A table without a flange has ``compliance = 0``: ``u_c = u``.
+    Where ``G`` falls (past the peak) the steps take ``G' = 0``.
+    """
+    u = jnp.asarray(u, dtype=jnp.float64)
+    w = cells.compliance
+
+    def residual(x):
+        g, dg = _resultant_at(cells, x)
+        return x + w * g - u, 1.0 + w * jnp.maximum(dg, 0.0)
+
+    # The start: the node map u(x) = x + compliance G(x), which rises along the branch, inverted
+    # on a uniform grid once per run (``branch``): a bracket of one or two cells around the root
+    # and the linear interpolation in it, from a few gathers (no search in the run).
+    u_s = jax.lax.stop_gradient(u)
+    first, spacing, brackets = cells.branch
+    j = jnp.clip(jnp.floor((u_s - first) / spacing).astype(jnp.int32), 0, brackets.shape[0] - 1)
+    b = brackets[j]  # (..., 4): one gather
+    lo = jnp.maximum(b[..., 0], cells.peak_m[0])
+    hi = jnp.minimum(b[..., 1], cells.peak_m[1])
+    frac = (u_s - b[..., 2]) / (b[..., 3] - b[..., 2])
+    x = jnp.clip(b[..., 0] + frac * (b[..., 1] - b[..., 0]), lo, hi)
+    for _ in range(RAIL_NEWTON_STEPS):
+        f, df = residual(x)
+        x = jnp.clip(x - f / df, lo, hi)
+    x = jax.lax.stop_gradient(x)
+    f, df = residual(x)
+    return x - f / df, 1.0 / df
 
 
 _ROLL = COLUMNS.index("roll")
+_SIN = [COLUMNS.index("sin_gamma_1"), COLUMNS.index("sin_gamma_2")]
+_COS = [COLUMNS.index("cos_gamma_1"), COLUMNS.index("cos_gamma_2")]
 
 
-def lookup(table, u, clearance) -> TableContact:
-    """The table at ``u`` (...) [m], held at ``|u| = clearance / 2`` (module docstring).
+def lookup(table, u, clearance=None) -> TableContact:
+    """The table at ``u`` (...) [m], held beyond ``hold_m`` (module docstring).
 
     Args:
         table: a :class:`RunTable`, or its :class:`TableCells` (computed once per run).
-        u: (...) displacement relative to the track [m].
-        clearance: () flange clearance [m] (the table covers ``+/- clearance / 2``).
+        u: (...) displacement of the wheelset relative to the rails [m].
+        clearance: () flange clearance [m], for a :class:`RunTable` (a table without a flange
+            is held at ``+/- clearance / 2``).
     """
-    cells = table if isinstance(table, TableCells) else table_cells(table)
-    half = 0.5 * clearance
+    if isinstance(table, TableCells):
+        cells = table
+    else:
+        cells = dataclasses.replace(table_cells(table), hold_m=_hold(table, clearance))
+    half = cells.hold_m
     u = jnp.asarray(u, dtype=jnp.float64)
     s = (jnp.clip(u, -half, half) - cells.u0) / cells.step
     n_cells = cells.coefficients.shape[0]
@@ -244,7 +404,7 @@ def lookup(table, u, clearance) -> TableContact:
     cr = c[..., _ROLL]
     t = t[..., 0]
     droll = ((3.0 * cr[..., 3] * t + 2.0 * cr[..., 2]) * t + cr[..., 1]) / cells.step
-    # Held beyond the flange clearance: the roll no longer grows (its rate is zero there).
+    # Held beyond the table (or the clearance): the roll no longer grows (its rate is zero).
     inside = jnp.abs(u) < half
     k = {name: i for i, name in enumerate(COLUMNS)}
 
@@ -277,8 +437,8 @@ def with_table(params, table, *, amplitude_m: float = 3e-3, origin=None):
     uses, to the table's linearisation at ``amplitude_m`` (so that a report of the car's
     ``conicity`` gives its equivalent conicity); and, where the profiles have a flange, the
     clearance to twice the displacement at which the flange contact begins
-    (:func:`flange_onset`), where the dead-band spring takes over; Young's modulus and
-    Poisson's ratio to those of the table's Hertz ellipses.
+    (:func:`flange_onset`: the flange-contact flag; the table's own flange guides, module
+    docstring); Young's modulus and Poisson's ratio to those of the table's Hertz ellipses.
 
     Args:
         params: one car, linear (:class:`railjax.model.params.VehicleParams`).
