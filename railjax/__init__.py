@@ -15,7 +15,7 @@ parameter designs). Linear analysis: :func:`modes`, :func:`critical_speed`. Stud
 :func:`member_objective` (a differentiable objective of named parameters over Monte Carlo
 members, the mechanism under the next two), :func:`tuning_problem` and :func:`tune` (gradient
 descent on a ride objective), :func:`identify` (fit unknown parameters to published
-observables). The layers underneath
+observables; :func:`identify_geometry` on a car on profiles). The layers underneath
 (:mod:`railjax.model`, :mod:`railjax.analysis`, :mod:`railjax.solve`, :mod:`railjax.io`,
 :mod:`railjax.studies`) are public too; README's layout section is their map.
 """
@@ -60,6 +60,7 @@ _LAZY = {
     "check_gradient": "railjax.studies.tuning_problem",
     "tune": "railjax.studies.tune",
     "identify": "railjax.studies.identify",
+    "identify_geometry": "railjax.studies.identify_geometry",
     "identification_problem": "railjax.studies.identification",
     "IdentifySettings": "railjax.studies.identification",
     # errors

@@ -306,7 +306,8 @@ def test_compile_mode_sets_the_xla_flags_before_start_up_and_keeps_the_arithmeti
     # "fast" adds FAST_COMPILE_FLAGS to XLA_FLAGS (the user's own flags kept), from the argument
     # or RAILJAX_COMPILE_MODE, before JAX starts; XLA then emits other code (its optimised HLO
     # differs) computing the same vector field to rounding. After start-up: a warning, no change.
-    # The runs share one compilation cache: the optimized run does not load the fast program.
+    # The runs share one compilation cache: the optimized run does not load the fast program,
+    # the env run (the same flags as the fast run, the mode from the environment) does.
     code = (
         "import json, os, sys, warnings, jax, jax.numpy as jnp, numpy as np, railjax\n"
         "from railjax.model.dynamics import state_derivative\n"
@@ -330,13 +331,14 @@ def test_compile_mode_sets_the_xla_flags_before_start_up_and_keeps_the_arithmeti
     base["RAILJAX_CACHE_DIR"] = str(tmp_path / "xla")
     user = "--xla_cpu_enable_fast_min_max=false"
     runs = {"fast": ({"XLA_FLAGS": user}, {"compile_mode": "fast"}),
-            "env": ({"RAILJAX_COMPILE_MODE": "fast"}, {}),
+            "env": ({"XLA_FLAGS": user, "RAILJAX_COMPILE_MODE": "fast"}, {}),
             "optimized": ({"XLA_FLAGS": user, "RAILJAX_COMPILE_MODE": "fast"},
                           {"compile_mode": "optimized"})}  # fmt: skip
     seen = _run_configured(code, base, runs)
     fast, optimized = seen["fast"], seen["optimized"]
     assert fast["mode"] == seen["env"]["mode"] == "fast" and optimized["mode"] == "optimized"
     assert fast["flags"].split() == [user, *railjax.runtime.FAST_COMPILE_FLAGS]
+    assert seen["env"]["flags"] == fast["flags"] and seen["env"]["hlo"] == fast["hlo"]
     assert optimized["flags"] == user
     assert fast["hlo"] != optimized["hlo"]  # the flags reached XLA, and key the cache
     np.testing.assert_allclose(fast["dy"], optimized["dy"], rtol=1e-12, atol=1e-12)

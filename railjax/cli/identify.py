@@ -11,6 +11,13 @@ observable before and after. ``--json`` prints
 residuals, the Table 2 medians, the Fisher information (standard errors, correlations,
 eigen-directions) and the iteration history, and ``"scenario"``.
 
+For a car on profiles, ``--geometry NAME=V1,V2,...`` (``rail_inclination`` [rad],
+``track_gauge`` [m], repeatable: a grid) searches the physical geometry on that grid, each point
+on its own table, with the continuous unknowns fitted at every point
+(:func:`railjax.studies.identify_geometry.identify_geometry`); ``--reference PRESET`` (default
+``dumitriu2016-identified``, on its own scenario) is set beside the fit observable by observable.
+``--json`` then prints :meth:`~railjax.studies.identify_geometry.GeometryFit.to_dict`.
+
 A preset's track scenario (:mod:`railjax.model.scenario`) is the starting track: its
 ``alignment_scale`` starts the fitted unknown of that name (or is held fixed when it is not
 fitted), its band is the starting band that the ``--band-grid`` is scored around (``--band-m``
@@ -102,6 +109,17 @@ def _add_fit_options(p: argparse.ArgumentParser) -> None:
         help="Levenberg-Marquardt iterations per fit, at most (default: %(default)s)",
     )  # fmt: skip
     g.add_argument(
+        "--geometry", action="append", default=[], metavar="NAME=V1,V2,...",
+        help="for a car on profiles: a grid of rail_inclination [rad] or track_gauge [m] "
+        "(repeatable), each point on its own table with the unknowns fitted at each; implies "
+        "--band-grid none (default: none)",
+    )  # fmt: skip
+    g.add_argument(
+        "--reference", default="dumitriu2016-identified", metavar="PRESET",
+        help="with --geometry: the preset, on its own scenario, whose residuals are set "
+        "beside the fit's (default: %(default)s)",
+    )  # fmt: skip
+    g.add_argument(
         "--band-grid", default="1,2,3:25,60,120", metavar="LMIN,...:LMAX,...",
         help="synthesised wavelength bands [m] scored after the fit, the best refitted; "
         "'none' for the starting band only (--band-m, else the preset scenario's, else "
@@ -186,7 +204,8 @@ def run(args) -> int:
     from railjax.studies.identify import check_band_grid, identify
 
     _check_args(args)
-    grid = _band_grid(args.band_grid)
+    geometry = _geometry_grid(args.geometry)
+    grid = None if geometry else _band_grid(args.band_grid)
     options = ModelOptions(creep_law=args.creep_law)
     params = vehicle_params(args)
     scenario = track_scenario(args)
@@ -210,6 +229,8 @@ def run(args) -> int:
         note = scenario_note(scenario, "identify: ")
         if note:
             log(note)
+        if geometry:
+            return _run_geometry(args, params, geometry, settings)
         result = identify(params, args.params, band_grid=grid, iterations=args.iterations,
                           progress=not args.no_progress, log=log,
                           **settings)  # fmt: skip
@@ -218,16 +239,7 @@ def run(args) -> int:
     except FloatingPointError as exc:
         raise CliError(f"identification stopped: {exc}") from None
     report = {**result.to_dict(), "scenario": scenario.to_dict()}
-    if args.plot is not None:  # the figure first: one that fails leaves no preset behind
-        from railjax.io.study_plots import plot_identification
-
-        save_figure(plot_identification(report), args.plot)
-    if args.out is not None:
-        try:
-            result.save_preset(args.out)
-        except OSError as exc:
-            raise CliError(f"cannot write {args.out}: {exc.strerror or exc}") from None
-        log(f"wrote {args.out}")
+    _write_outputs(args, result, report)
     if args.json:
         from railjax.io.json_units import with_units
 
@@ -238,6 +250,75 @@ def run(args) -> int:
             print(note[0].upper() + note[1:])
         _print_report(report)
     return 0
+
+
+def _geometry_grid(items):
+    """``{name: values}`` of the ``--geometry`` options (a repeated name refused)."""
+    from railjax.common.errors import ConfigError
+    from railjax.model.vary import parse_vary
+    from railjax.studies.identify_geometry import check_geometry_grid
+
+    grid = {}
+    try:
+        for text in items:
+            name, values = parse_vary(text)
+            if name in grid:
+                raise ConfigError(f"--geometry {name} given twice")
+            grid[name] = values.tolist()
+        return check_geometry_grid(grid) if grid else {}
+    except ConfigError as exc:
+        raise CliError(str(exc).replace("--vary", "--geometry")) from None
+
+
+def _run_geometry(args, params, geometry, settings) -> int:
+    """``railjax identify --geometry ...``: the grid search (module docstring)."""
+    from railjax.model.presets import load_preset
+    from railjax.model.scenario import track_scenario as scenario_of
+    from railjax.studies.identification import IdentifySettings
+    from railjax.studies.identify_geometry import identify_geometry
+
+    ref = scenario_of(args.reference)
+    ref_settings = IdentifySettings.of(
+        None, **{**settings, "unknowns": ("h_floor",), "track": ref.track(settings["track"]),
+                 "alignment_scale": ref.alignment_scale},
+    )  # fmt: skip
+    fit = identify_geometry(
+        params, geometry, args.params, iterations=args.iterations,
+        reference=(args.reference, load_preset(args.reference), ref_settings),
+        progress=not args.no_progress, log=log, **settings,
+    )  # fmt: skip
+    report = {**fit.to_dict(), "scenario": track_scenario(args).to_dict()}
+    _write_outputs(args, fit.result, report["fit"])
+    if args.json:
+        from railjax.io.json_units import with_units
+
+        print_json(with_units(report, IDENTIFY_UNITS))
+        return 0
+    for point in report["points"]:
+        where = ", ".join(f"{n} {point[n]:g}" for n in geometry)
+        print(f"{where}: loss {point['loss']:.4g}, hunting {point['hunting_hz']:.3f} Hz, "
+              f"Table 2 inside {point['table2_inside']} of 12")  # fmt: skip
+    best = ", ".join(f"{n} {report['best'][n]:g}" for n in geometry)
+    print(f"best: {best} (loss {report['best']['loss']:.4g}; {args.reference}: "
+          f"{report['reference']['loss']:.4g})")  # fmt: skip
+    for name, why in report["at_bound"].items():
+        print(f"  ON A BOUND: {name} ({why})")
+    _print_report(report["fit"])
+    return 0
+
+
+def _write_outputs(args, result, report) -> None:
+    """The figure, then the preset (a figure that fails leaves no preset behind)."""
+    if args.plot is not None:
+        from railjax.io.study_plots import plot_identification
+
+        save_figure(plot_identification(report), args.plot)
+    if args.out is not None:
+        try:
+            result.save_preset(args.out)
+        except OSError as exc:
+            raise CliError(f"cannot write {args.out}: {exc.strerror or exc}") from None
+        log(f"wrote {args.out}")
 
 
 def _print_report(report: dict) -> None:
