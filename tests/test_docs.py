@@ -172,7 +172,8 @@ def _calls(code: str):
 def test_the_api_guide_examples_at_their_printed_sizes_call_the_api_as_it_is():
     # Tuning, identification and the multi-host sweep take minutes to hours at the sizes printed;
     # each runs as printed at reduced size (test_tune.py, test_identify.py: their modules'
-    # problems; test_distributed.py: over two processes). Here the text as printed, sizes
+    # problems; test_identify_geometry.py: the grid search; test_distributed.py: over two
+    # processes). Here the text as printed, sizes
     # included, is checked against the API: every name imported, every keyword passed.
     import importlib
     import inspect
@@ -180,9 +181,10 @@ def test_the_api_guide_examples_at_their_printed_sizes_call_the_api_as_it_is():
     import railjax
 
     SETTINGS_OF = {"tuning_problem": railjax.RunConfig, "member_objective": railjax.RunConfig,
-                   "identify": railjax.IdentifySettings}  # fmt: skip
+                   "identify": railjax.IdentifySettings,
+                   "identify_geometry": railjax.IdentifySettings}  # fmt: skip
     blocks = _python_blocks(DOCS / "api.md")[2:]
-    assert len(blocks) == 3
+    assert len(blocks) == 4
     bound = 0
     for code in blocks:
         for module, names in re.findall(r"^from (railjax[\w.]*) import (.+)$", code, re.M):

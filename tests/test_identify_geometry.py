@@ -52,7 +52,9 @@ def _fake_fit(scores):
     return fit
 
 
-def test_every_point_runs_on_its_own_table_and_the_least_loss_is_the_fit(car, monkeypatch):
+def test_every_point_runs_on_its_own_table_and_the_least_loss_is_the_fit(
+    car, monkeypatch, tmp_path
+):
     seen = []
     monkeypatch.setattr(ig, "identify", _fake_fit(seen))
     grid = {"rail_inclination": [0.0125, 0.025], "track_gauge": [1.435, 1.440]}
@@ -69,6 +71,10 @@ def test_every_point_runs_on_its_own_table_and_the_least_loss_is_the_fit(car, mo
     doc = fit.to_dict()
     assert len(doc["points"]) == 4 and doc["best"]["track_gauge"] == 1.44
     assert [c["observable"] for c in doc["comparison"]] == list(OBSERVABLES)
+    from railjax.io.study_plots import plot_geometry_identification
+
+    plot_geometry_identification(doc).savefig(tmp_path / "fit.png")
+    assert (tmp_path / "fit.png").stat().st_size > 10_000
     # At the end of a grid that stops short of the range: the data ask beyond the grid.
     short = ig.identify_geometry(car, {"rail_inclination": [0.02, 0.025]})
     why = "lowest point of the grid (not the range's end)"

@@ -288,7 +288,7 @@ def _run_geometry(args, params, geometry, settings) -> int:
         progress=not args.no_progress, log=log, **settings,
     )  # fmt: skip
     report = {**fit.to_dict(), "scenario": track_scenario(args).to_dict()}
-    _write_outputs(args, fit.result, report["fit"])
+    _write_outputs(args, fit.result, report, geometry=True)
     if args.json:
         from railjax.io.json_units import with_units
 
@@ -307,12 +307,15 @@ def _run_geometry(args, params, geometry, settings) -> int:
     return 0
 
 
-def _write_outputs(args, result, report) -> None:
+def _write_outputs(args, result, report, *, geometry: bool = False) -> None:
     """The figure, then the preset (a figure that fails leaves no preset behind)."""
     if args.plot is not None:
-        from railjax.io.study_plots import plot_identification
+        from railjax.io import study_plots
 
-        save_figure(plot_identification(report), args.plot)
+        plot = study_plots.plot_geometry_identification if geometry else (
+            study_plots.plot_identification
+        )  # fmt: skip
+        save_figure(plot(report), args.plot)
     if args.out is not None:
         try:
             result.save_preset(args.out)

@@ -380,3 +380,82 @@ def plot_identification(report: dict, axes=None):
     ax_v.grid(alpha=0.3)
     ax_v.legend(fontsize="small")
     return ax_r.figure
+
+
+def plot_geometry_identification(report: dict, axes=None):
+    """An identification on profiles (``GeometryFit.to_dict``): loss map and residuals.
+
+    ``report``: :meth:`railjax.studies.identify_geometry.GeometryFit.to_dict`.
+
+    Left: the loss at every grid point (log colour scale; a grid of one quantity is a line), the
+    best point ringed. Right: each observable's residual (in units of its uncertainty) at the
+    best point and for the reference car. Returns the figure.
+    """
+    from matplotlib.colors import LogNorm
+
+    if axes is None:
+        from matplotlib.figure import Figure
+
+        axes = Figure(figsize=(12, 5), layout="constrained").subplots(1, 2, width_ratios=(1, 1.6))
+    ax_g, ax_r = axes
+    grid = report["grid"]
+    names = list(grid)
+    loss = np.array([p["loss"] for p in report["points"]])
+    best = report["best"]
+    label = {"rail_inclination": "rail inclination", "track_gauge": "track gauge [mm]"}
+    scale = {"rail_inclination": 1.0, "track_gauge": 1e3}
+    if len(names) == 2:
+        a, b = names
+        x = np.asarray(grid[a]) * scale[a]
+        y = np.asarray(grid[b]) * scale[b]
+        z = loss.reshape(len(x), len(y)).T
+        positive = loss[loss > 0]  # a log scale: a perfect fit drawn at the floor
+        floor = float(positive.min()) if positive.size else 1.0
+        norm = LogNorm(vmin=floor, vmax=max(loss.max(), 10.0 * floor))
+        mesh = ax_g.pcolormesh(np.arange(len(x)), np.arange(len(y)), z, shading="nearest",
+                               norm=norm, cmap="viridis_r")  # fmt: skip
+        for i in range(len(x)):
+            for j in range(len(y)):
+                ax_g.annotate(f"{z[j, i]:.3g}", (i, j), ha="center", va="center",
+                              fontsize="small", color="w" if z[j, i] > np.sqrt(
+                                  floor * norm.vmax) else "k")  # fmt: skip
+        ib = list(grid[a]).index(best[a])
+        jb = list(grid[b]).index(best[b])
+        ax_g.plot(ib, jb, "o", ms=28, mfc="none", mec="r", mew=2)
+        ax_g.set_xticks(np.arange(len(x)), [f"1:{1 / v:.0f}" if a == "rail_inclination" else
+                                            f"{v:g}" for v in x])  # fmt: skip
+        ax_g.set_yticks(np.arange(len(y)), [f"{v:g}" for v in y])
+        ax_g.set_xlabel(label[a])
+        ax_g.set_ylabel(label[b])
+        ax_g.figure.colorbar(mesh, ax=ax_g, label="loss (sum of squared residuals)")
+    else:
+        (a,) = names
+        x = np.asarray(grid[a]) * scale[a]
+        ax_g.semilogy(x, loss, "o-")  # inclination in rad here
+        ax_g.semilogy([best[a] * scale[a]], [best["loss"]], "o", ms=12, mfc="none", mec="r")
+        ax_g.set_xlabel(label[a])
+        ax_g.set_ylabel("loss")
+        ax_g.grid(alpha=0.3, which="both")
+    ax_g.set_title("loss over the geometry grid", fontsize="medium")
+    comparison = report["comparison"]
+    xo = np.arange(len(comparison))
+    where = ", ".join(
+        (f"1:{1 / best[n]:.0f}" if n == "rail_inclination" else f"{best[n] * 1e3:g} mm")
+        for n in names
+    )
+    ax_r.bar(xo - 0.2, [c["fit"] for c in comparison], 0.4,
+             label=f"profiles, {where} (loss {best['loss']:.3g})")  # fmt: skip
+    ref = report.get("reference")
+    if ref is not None:
+        ax_r.bar(xo + 0.2, [c["reference"] for c in comparison], 0.4,
+                 label=f"{ref['name']} (loss {ref['loss']:.3g})")  # fmt: skip
+    for yv in (-1.645, 1.645):
+        ax_r.axhline(yv, color="k", lw=0.6, ls=":")
+    ax_r.axhline(0.0, color="k", lw=0.6)
+    ax_r.set_xticks(xo, [c["observable"].replace("table2/", "") for c in comparison],
+                    rotation=70, fontsize="x-small")  # fmt: skip
+    ax_r.set_ylabel("residual [1]")
+    ax_r.grid(alpha=0.3, axis="y")
+    ax_r.legend(fontsize="small")
+    ax_r.set_title("residual per observable at the best point", fontsize="medium")
+    return ax_r.figure
