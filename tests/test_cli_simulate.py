@@ -189,22 +189,20 @@ def test_bad_input_exits_2_with_one_line(extra, capsys):
 def test_compilation_cache_is_filled_once_and_then_only_read(tmp_path):
     # The claim "compiled programs are cached": a second identical command compiles nothing new
     # (every program loads from the cache the first run wrote), and --no-cache writes none.
+    # `railjax track` compiles some forty small programs (synthesis, filters, statistics): the
+    # claim for every one of them, at a fraction of a vehicle program's compile time.
     cache = tmp_path / "xla"
     env = {**os.environ, "RAILJAX_CACHE_DIR": str(cache)}
     env.pop("RAILJAX_NO_CACHE", None)
-    cmd = [sys.executable, "-m", "railjax", "modes", "--speed-kmh", "200", "--json"]
+    cmd = [sys.executable, "-m", "railjax", "track", "--json"]
     first = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
     entries = sorted(p.name for p in cache.iterdir())
-    assert entries, "the first run stored no compiled program"
+    assert len(entries) >= 20, "the first run stored no compiled programs"
     second = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
     assert sorted(p.name for p in cache.iterdir()) == entries  # nothing compiled again
     assert json.loads(second.stdout) == json.loads(first.stdout)
-    # --no-cache: a command that compiles some forty small programs (a second `modes` would
-    # compile its eigenvalue programs again, 12 s) leaves no cache behind.
+    # --no-cache: the same command leaves no cache behind.
     off = tmp_path / "off"
-    env_off = {**env, "RAILJAX_CACHE_DIR": str(off)}
-    track = [sys.executable, "-m", "railjax", "track", "--json", "--no-cache"]
-    subprocess.run(track, env=env_off, capture_output=True, check=True)
+    subprocess.run([*cmd, "--no-cache"], env={**env, "RAILJAX_CACHE_DIR": str(off)},
+                   capture_output=True, check=True)  # fmt: skip
     assert not off.exists()
-    subprocess.run(track[:-1], env=env_off, capture_output=True, check=True)
-    assert any(off.iterdir())  # the same command without --no-cache does write the cache
