@@ -322,3 +322,20 @@ def test_identification_on_a_table_car_takes_the_unknowns_the_table_does_not_set
     assert names == ("h_floor", "alignment_scale") and set(box) == set(names)
     with pytest.raises(railjax.ConfigError, match="eps_gamma: set by this car's contact geo"):
         check_unknowns(["h_floor", "eps_gamma"], params=table_car)
+
+
+def test_a_table_car_may_report_linear_values_no_linear_car_could_run(car, tmp_path):
+    # S1002/60E1 at 1:20 on a 1437 mm gauge: its linearisation at 3 mm has a negative eps_gamma.
+    # The run uses the table, so the report is kept (finite) and the car builds, saves and loads.
+    coarse = dict(half_range_m=9e-3, step_m=0.25e-3)  # covers its 7.2 mm flange onset
+    table_car = railjax.with_table(car, railjax.geometry(inclination="1:20", gauge_m=1.437,
+                                                         **coarse))  # fmt: skip
+    assert float(table_car.contact.eps_gamma) < 0.0
+    with pytest.raises(railjax.ParameterError, match="eps_gamma"):  # as a linear car: refused
+        railjax.validate_params(dataclasses.replace(table_car, wheel_rail=None))
+    with pytest.raises(railjax.ParameterError, match="eps_gamma .* must be finite"):
+        contact = dataclasses.replace(table_car.contact, eps_gamma=jnp.nan)
+        railjax.validate_params(dataclasses.replace(table_car, contact=contact))
+    back = railjax.load_preset(railjax.save_preset(table_car, tmp_path / "car.json"))
+    np.testing.assert_allclose(back.wheel_rail.values, table_car.wheel_rail.values, rtol=1e-12)
+    assert float(back.contact.eps_gamma) == pytest.approx(float(table_car.contact.eps_gamma))

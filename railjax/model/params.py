@@ -152,6 +152,12 @@ table in place of the linear geometry and the Hertz radii; ``r0`` must stay the 
 rolling radius (the longitudinal creepage is ``(r - r0) / r0``), and the material the one its
 Hertz semi-axes were computed for."""
 
+REPORTED_BY_TABLE = ("gamma0", "conicity", "eps_gamma", "roll_coeff")
+"""Of :data:`SET_BY_TABLE`, the linear coefficients a car on a table only reports (its
+linearisation at an amplitude, docs/geometry.md §4): the run does not use them, so they are
+checked finite, not against the linear model's ranges (S1002/60E1 at 1:20 on a 1437 mm gauge
+linearises to a negative ``eps_gamma``)."""
+
 GROUPS: dict[str, type] = {
     "bodies": Bodies,
     "geometry": Geometry,
@@ -369,10 +375,18 @@ def validate_params(params: VehicleParams) -> VehicleParams:
       ``0 < poisson_ratio <= 0.5``, friction ``0 < mu <= 1``, Polach ``0 < kA, kS <= 10``,
       ``0 < A <= 1``, ``0 <= B <= 100`` s/m;
     * track: flange play ``0 < clearance <= 0.1`` m, ``0 < flange_smoothing <= 0.01`` m;
-    * a geometry table (``wheel_rail``): finite, covering ``|u| <= clearance / 2``.
+    * a geometry table (``wheel_rail``): finite, covering ``|u| <= clearance / 2``; the
+      linear coefficients it only reports (:data:`REPORTED_BY_TABLE`) finite.
     """
     check_one_car(params)
+    on_table = params.wheel_rail is not None
     for name, value in to_dict(params).items():
+        if on_table and name in REPORTED_BY_TABLE:
+            if not math.isfinite(value):
+                raise ParameterError(
+                    f"parameter {name} [{UNITS[name]}] must be finite, got {value}"
+                )
+            continue
         check_value(name, value)
     if params.wheel_rail is not None:
         _check_table(params.wheel_rail, float(params.track.clearance))
@@ -436,6 +450,20 @@ def parameter_value(name: str, value) -> float:
         raise ParameterError(
             f"parameter {name}: {value!r} is not a number [{UNITS[name]}]"
         ) from None
+
+
+def replace_values(params: VehicleParams, values: Mapping[str, float]) -> VehicleParams:
+    """A copy with parameters replaced by name [SI], *not* validated (then :func:`validate_params`).
+
+    For a builder that sets values the checks judge together (:func:`railjax.with_table`).
+    """
+    names = parameter_names()
+    new = params
+    for n, v in values.items():
+        g = names[n]
+        group = dataclasses.replace(getattr(new, g), **{n: jnp.asarray(v, dtype=jnp.float64)})
+        new = dataclasses.replace(new, **{g: group})
+    return new
 
 
 def with_values(params: VehicleParams, **values: Any) -> VehicleParams:

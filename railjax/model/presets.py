@@ -22,6 +22,7 @@ from railjax.common.checks import describe
 from railjax.common.errors import ParameterError, PresetError
 from railjax.common.safeio import write_text
 from railjax.model.params import (
+    REPORTED_BY_TABLE,
     UNITS,
     VehicleParams,
     check_value,
@@ -147,6 +148,7 @@ def _checked_document(name_or_path: str | Path) -> tuple[dict[str, Any], dict[st
     if not isinstance(groups, dict):
         raise refuse(f'"parameters" is {_json_kind(groups)}, not an object; {_PRESET_FORM}')
     entries: dict[str, dict[str, Any]] = {}
+    on_table = "geometry" in doc  # a car on profiles: its linear coefficients are a report
     for g, group in groups.items():
         if not isinstance(group, dict):
             raise refuse(f'"parameters"."{g}" is {_json_kind(group)}, not an object of parameters')
@@ -157,6 +159,11 @@ def _checked_document(name_or_path: str | Path) -> tuple[dict[str, Any], dict[st
                 raise refuse(f"parameter {n} given twice")
             unit = UNITS[n]
             v = _entry_number(refuse, f"parameter {n}", entry, unit)
+            if on_table and n in REPORTED_BY_TABLE:  # the table's report: finite is enough
+                if not math.isfinite(v):
+                    raise refuse(f"parameter {n} [{unit}] must be finite, got {v}")
+                entries[n] = entry
+                continue
             try:
                 check_value(n, v)
             except ParameterError as exc:
@@ -392,7 +399,10 @@ def load_preset(name_or_path: str | Path = "dumitriu2016", **overrides: float) -
     base_dir = None if _is_shipped(name_or_path) else Path(name_or_path).parent
     from railjax.model.params import with_values
 
-    car = with_preset_geometry(from_dict(values), block, base_dir)
+    # Unvalidated here: the file's linear coefficients are the table's report (with_table sets
+    # them again and validates the car as a table car, whose reported values may lie outside the
+    # linear model's ranges).
+    car = with_preset_geometry(from_dict(values, validate=False), block, base_dir)
     # The lever arm and the clearance the file holds (with_table's own, unless changed).
     car = with_values(car, e0=values["e0"], clearance=values["clearance"])
     return with_values(car, **checked) if checked else car

@@ -451,7 +451,7 @@ def with_table(params, table, *, amplitude_m: float = 3e-3, origin=None):
         railjax.ConfigError: ``table`` not a geometry table.
     """
     from railjax.common.errors import ParameterError
-    from railjax.model.params import check_one_car, validate_params, with_values
+    from railjax.model.params import check_one_car, replace_values, validate_params
     from railjax.model.wheelrail.linear_preset import linear_contact_values
     from railjax.model.wheelrail.table import GeometryTable
 
@@ -467,16 +467,16 @@ def with_table(params, table, *, amplitude_m: float = 3e-3, origin=None):
     onset = flange_onset(table)
     if math.isfinite(onset):
         linear["clearance"] = 2.0 * onset
-    try:
-        linear_car = with_values(dataclasses.replace(params, wheel_rail=None), **linear)
-    except ParameterError as exc:  # the report values of a geometry the linear model cannot mean
-        s = table.settings
-        raise ParameterError(
-            f"{s['wheel']} on {s['rail']} at {s['inclination_rad']:.4g} rad: its linearisation "
-            f"at {amplitude_m * 1e3:g} mm is outside the linear model's ranges ({exc}); not a "
-            "tread contact this model runs on"
-        ) from None
     if origin is None and (block := _settings_block(table.settings)) is not None:
         origin = {**block, "amplitude_m": {"value": float(amplitude_m), "unit": "m"}}
-    table_car = dataclasses.replace(linear_car, wheel_rail=run_table(table, origin))
-    return validate_params(table_car)
+    table_car = replace_values(dataclasses.replace(params, wheel_rail=run_table(table, origin)),
+                               linear)  # fmt: skip
+    try:  # the lever arms, the material and the clearance must hold; the rest is a report
+        return validate_params(table_car)
+    except ParameterError as exc:
+        s = table.settings
+        raise ParameterError(
+            f"{s.get('wheel', 'the wheel')} on {s.get('rail', 'the rail')} at "
+            f"{s.get('inclination_rad', float('nan')):.4g} rad: {exc}; not a contact this model "
+            "runs on"
+        ) from None
