@@ -158,13 +158,16 @@ def creepages(params, u, du, dy_w, yaw_w, dyaw_w, spin_w, speed, options, *, sin
 def _table_creepages(params, u, du, dy_w, yaw_w, dyaw_w, spin_w, speed, options, tc):
     """:func:`creepages` with the geometry of the table (docs/geometry.md §3).
 
-    ``u, du`` are relative to the rails, deflected or not; ``dy_w`` is the wheelset's velocity
-    relative to the rail's material at the contact (the absolute one less the deflection rate).
+    With ``tc`` (as :func:`wheelset_forces` passes it), ``u, du`` are relative to the rails,
+    deflected or not, and ``dy_w`` is the wheelset's velocity relative to the rail's material at
+    the contact (the absolute one less the deflection rate); without, ``u, du, dy_w`` are those
+    of the wheelset and the rails' give is solved here.
     """
     c = params.contact
     side = _side()
     if tc is None:
-        tc = table_contact_at(params, u)
+        tc, _, du_c = _table_on_rails(params, u, du, None)
+        du, dy_w = du_c, dy_w - (du - du_c)
     du, dy_w, yaw_w, dyaw_w, spin_w, speed = (
         jnp.asarray(v, dtype=jnp.float64)[..., None]
         for v in (du, dy_w, yaw_w, dyaw_w, spin_w, speed)
