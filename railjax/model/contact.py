@@ -301,6 +301,8 @@ class WheelsetForces:
             force ΣY of docs/assessment.md §4).
         yaw_moment: (...) ``-e0 (X1 - X2)`` [N m].
         spin_moment: (...) ``-r0 (X1 + X2)`` [N m].
+        roll_rate: (...) wheelset roll rate of the contact geometry [rad/s]
+            (:func:`wheelset_roll_rate`), for the gyroscopic yaw moment.
         xi_x: (..., 2) longitudinal creepages [1].
         xi_y: (..., 2) lateral creepages [1].
         spin: (..., 2) spin creepages [1/m].
@@ -317,6 +319,7 @@ class WheelsetForces:
     lateral: Any
     yaw_moment: Any
     spin_moment: Any
+    roll_rate: Any
     xi_x: Any
     xi_y: Any
     spin: Any
@@ -447,12 +450,14 @@ def wheelset_forces(
     )
     if params.wheel_rail is None:
         gamma = contact_geometry(params, u).gamma
+        roll_rate = wheelset_roll_rate(params, u, du)
         sin_cos = _sin_cos(gamma)  # once per evaluation: creepages, loads, resolution
         xi_x, xi_y, spin = creepages(
             params, u, du, dy_w, yaw_w, dyaw_w, spin_w, speed, options, sin_cos_gamma=sin_cos
         )
     else:  # the table's geometry and its patch per wheel (docs/geometry.md §3)
         tc, u_c, du_c = _table_on_rails(params, u, du, table_cells)
+        roll_rate = tc.droll_du * du_c  # wheelset_roll_rate, from the same rail balance
         gamma, sin_cos = None, (tc.sin_gamma, tc.cos_gamma)
         # Against the rails' material, which moves at the deflection rate du - du_c.
         xi_x, xi_y, spin = creepages(
@@ -512,6 +517,7 @@ def wheelset_forces(
         lateral=y[..., 0] + y[..., 1] - y_flange,
         yaw_moment=-c.e0 * (x[..., 0] - x[..., 1]),
         spin_moment=-c.r0 * (x[..., 0] + x[..., 1]),
+        roll_rate=roll_rate,
         xi_x=xi_x,
         xi_y=xi_y,
         spin=spin,

@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from railjax.model import conventions as cv
-from railjax.model.contact import WheelsetForces, wheelset_forces, wheelset_roll_rate
+from railjax.model.contact import WheelsetForces, wheelset_forces
 from railjax.model.creep import ContactPatch, contact_patch, creep_law
 from railjax.model.fusion import materialise
 from railjax.model.options import ModelOptions
@@ -162,8 +162,7 @@ def evaluate_model(
     # Gyroscopic yaw moment of the spinning wheelset, -J_yw (V / r0) droll_w (paper eq. (11)),
     # with the roll rate from the contact geometry (linear: droll_w = roll_coeff * du / e0).
     c = p.contact
-    droll_w = wheelset_roll_rate(p, u, du, model.table)
-    gyro = -p.bodies.J_yw * (speed / c.r0) * droll_w
+    gyro = -p.bodies.J_yw * (speed / c.r0) * forces.roll_rate
 
     generalised = jnp.zeros(cv.N_Q)
     generalised = generalised.at[_I_Y_W].set(forces.lateral)

@@ -244,10 +244,14 @@ def _hermite_cells(y, m, h):
     return jnp.stack([y0, m0, c2, c3], axis=-2)
 
 
+def _table_end(table):
+    """``|u|`` [m] of the table's nearer end."""
+    return jnp.minimum(-table.u0, table.u0 + table.step * (table.n_points - 1))
+
+
 def _hold(table, clearance):
     """``|u|`` [m] where the lookup is held: the table's end, or the clearance's half."""
-    end = jnp.minimum(-table.u0, table.u0 + table.step * (table.n_points - 1))
-    return jnp.where(table.flange_from_table > 0.0, end, 0.5 * clearance)
+    return jnp.where(table.flange_from_table > 0.0, _table_end(table), 0.5 * clearance)
 
 
 def table_cells(table: RunTable, params=None) -> TableCells:
@@ -265,9 +269,8 @@ def table_cells(table: RunTable, params=None) -> TableCells:
     h = table.step
     coefficients = _hermite_cells(table.values, table.slopes, h)
     if params is None:
-        hold = jnp.minimum(-table.u0, table.u0 + h * (table.n_points - 1))
         return TableCells(u0=table.u0, step=h, coefficients=coefficients, q0_n=table.q0_n,
-                          hold_m=hold)  # fmt: skip
+                          hold_m=_table_end(table))  # fmt: skip
     c = params.contact
 
     def resultant(values):
