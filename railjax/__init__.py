@@ -48,6 +48,8 @@ _LAZY = {
     # linear analysis
     "modes": "railjax.analysis.modes",
     "critical_speed": "railjax.analysis.critical_speed",
+    # running stability beyond the linear critical speed
+    "stability": "railjax.studies.stability",
     # contact geometry from profiles (built offline, looked up in the run)
     "geometry": "railjax.model.wheelrail.geometry",
     "equivalent_conicity": "railjax.model.wheelrail.conicity",

@@ -25,6 +25,7 @@ COMMANDS = {
     "tune": "railjax.cli.tune",
     "identify": "railjax.cli.identify",
     "geometry": "railjax.cli.geometry",
+    "stability": "railjax.cli.stability",
 }
 
 

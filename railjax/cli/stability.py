@@ -1,0 +1,197 @@
+"""``railjax stability``: the bifurcation diagram on ideal track and the non-linear critical speed.
+
+Runs every ``--speed-kmh`` x ``--amplitudes-mm`` member in one compiled program
+(:func:`railjax.studies.stability.stability`), then a refinement batch below the first sustained
+motion. ``--json`` prints ``nonlinear_critical_speed_kmh``, ``onset_bracket_kmh``,
+``linear_critical_speed_kmh`` (same creep law), ``bifurcation`` (``"subcritical"`` or
+``"supercritical"``, null without sustained motion), ``cycle`` (amplitude, frequency, outcome and
+whether it reaches the flange, at the non-linear critical speed), ``runs`` (durations, windows, the
+decay test) and ``members``, one record per run (``speed_kmh``, ``disturbance_mm``, ``outcome``,
+``amplitude_mm``, ``growth_rate`` [1/s], ``frequency_hz``, ``refinement``). ``--plot DIR`` writes
+``bifurcation.png`` and ``hunting.png`` (time histories below and at the onset).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+from railjax.cli.common import (
+    CliError,
+    add_memory_argument,
+    add_report_arguments,
+    add_vehicle_arguments,
+    check_output_dir,
+    print_json,
+    save_figure,
+    vehicle_params,
+)
+
+DEFAULT_AMPLITUDES = "1,3,6"
+
+
+def _speeds(text: str):
+    """``LO:HI:N`` (N speeds, linearly spaced) or ``V1,V2,...`` [km/h]."""
+    import numpy as np
+
+    try:
+        if ":" in text:
+            lo, hi, n = text.split(":")
+            values = np.linspace(float(lo), float(hi), int(n))
+            if int(n) < 1:
+                raise ValueError
+        else:
+            values = np.array([float(v) for v in text.split(",")])
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected LO:HI:N or V1,V2,... [km/h], got {text!r}"
+        ) from None
+    return values
+
+
+def _amplitudes(text: str) -> list[float]:
+    try:
+        return [float(v) for v in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected A1,A2,... [mm], got {text!r}") from None
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    """Register the ``stability`` sub-command."""
+    p = subparsers.add_parser(
+        "stability",
+        help="non-linear critical speed: bifurcation diagram by brute force on ideal track",
+        description=(
+            "Run the car on ideal track from lateral disturbances (wheelsets and bogies displaced "
+            "by each amplitude) at every speed, all in one compiled program; classify each run "
+            "by its final window (decayed, decaying, limit cycle, growing, flange hunting, "
+            "diverged); report the lowest speed with sustained motion (non-linear critical "
+            "speed), the linear one with the same creep law, and the kind of bifurcation "
+            "(docs/stability.md)."
+        ),
+    )
+    p.add_argument(
+        "--speed-kmh", type=_speeds, required=True, metavar="LO:HI:N|V1,V2,...",
+        help="speeds [km/h]: N from LO to HI, or a list, e.g. 180:280:21",
+    )  # fmt: skip
+    p.add_argument(
+        "--amplitudes-mm", type=_amplitudes, default=_amplitudes(DEFAULT_AMPLITUDES),
+        metavar="A1,A2,...",
+        help="lateral disturbances [mm]; include one that reaches the flange "
+        f"(default: {DEFAULT_AMPLITUDES})",
+    )  # fmt: skip
+    p.add_argument(
+        "--duration-s", type=float, default=20.0,
+        help="run length at the highest speed [s]; all runs cover the same distance "
+        "(default: %(default)g)",
+    )  # fmt: skip
+    p.add_argument("--creep-law", choices=("polach", "kalker"), default="polach",
+                   help="creep law of the runs and of the linear critical speed "
+                   "(default: %(default)s)")  # fmt: skip
+    p.add_argument("--flange", choices=("exact", "smooth"), default="exact",
+                   help="flange reaction: dead-band spring or its smooth hinge "
+                   "(default: %(default)s)")  # fmt: skip
+    p.add_argument(
+        "--no-refine",
+        action="store_true",
+        help="no refinement batch below the first sustained motion",
+    )
+    add_vehicle_arguments(p)
+    p.add_argument(
+        "--plot", type=Path, default=None, metavar="DIR",
+        help="write bifurcation.png and hunting.png into DIR (default: none)",
+    )  # fmt: skip
+    add_memory_argument(p)
+    add_report_arguments(p)
+    p.set_defaults(run=run)
+    return p
+
+
+def _print_text(doc: dict) -> None:
+    v_nl, v_lin = doc["nonlinear_critical_speed_kmh"], doc["linear_critical_speed_kmh"]
+    lo, _ = doc["onset_bracket_kmh"]
+    if v_nl is None:
+        print("non-linear critical speed: none in the speeds run (every run decayed)")
+    else:
+        above = f" (above {lo:.1f})" if lo is not None else " (the lowest speed run)"
+        print(f"non-linear critical speed: {v_nl:.1f} km/h{above}, {doc['bifurcation']}")
+        c = doc["cycle"]
+        flange = "reaches the flange" if c["reaches_flange"] else "off the flange"
+        print(
+            f"  its motion: {c['outcome']}, {c['amplitude_mm']:.2f} mm, {c['frequency_hz']:.2f} "
+            f"Hz, {flange} (disturbance {c['disturbance_mm']:g} mm)"
+        )
+    lin = "none in 5-600 km/h" if v_lin is None else f"{v_lin:.1f} km/h"
+    print(f"linear critical speed ({doc['runs']['creep_law']}): {lin}")
+    counts: dict = {}
+    for m in doc["members"]:
+        counts[m["outcome"]] = counts.get(m["outcome"], 0) + 1
+    print("runs: " + ", ".join(f"{n} {k}" for k, n in counts.items()))
+
+
+def _write_plots(outdir: Path, params, result, args) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from railjax.io.stability_plots import plot_bifurcation, plot_hunting
+    from railjax.model.options import ModelOptions
+    from railjax.studies.stability import hunting_run
+
+    outdir.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(figsize=(9, 5.5), layout="constrained")
+    plot_bifurcation(result, ax=ax)
+    save_figure(fig, outdir / "bifurcation.png")
+    v_nl = result.nonlinear_critical_speed_kmh
+    if not math.isfinite(v_nl):
+        return
+    cycle = result.cycle()
+    options = ModelOptions(creep_law=args.creep_law, flange=args.flange)
+    runs = []
+    lo = result.onset_bracket_kmh[0]
+    a = cycle["disturbance_mm"] * 1e-3
+    dist = result.settings["distance_m"]
+    if math.isfinite(lo):
+        runs.append((f"{lo:.1f} km/h, disturbance {a * 1e3:g} mm: below the onset",
+                     hunting_run(params, lo, a, distance_m=dist, options=options)))  # fmt: skip
+    runs.append((f"{v_nl:.1f} km/h, disturbance {a * 1e3:g} mm: {cycle['outcome']}",
+                 hunting_run(params, v_nl, a, distance_m=dist, options=options)))  # fmt: skip
+    axes = plot_hunting(runs, half_clearance_m=result.settings["half_clearance_m"])
+    save_figure(axes[0, 0].figure, outdir / "hunting.png")
+
+
+def run(args) -> int:
+    """Execute ``railjax stability``; returns the exit status."""
+    from railjax.common.errors import ConfigError, ParameterError
+    from railjax.model.options import ModelOptions
+
+    check_output_dir("--plot", args.plot)
+    params = vehicle_params(args)
+    from railjax.studies import stability as st
+
+    options = ModelOptions(creep_law=args.creep_law, flange=args.flange)
+    amplitudes_m = [a * 1e-3 for a in args.amplitudes_mm]
+    top_mm = 0.5 * float(params.track.clearance) * 1e3
+    bad = [a for a in args.amplitudes_mm if not 0.0 < a <= top_mm]
+    if bad:
+        raise CliError(f"--amplitudes-mm {bad[0]:g} is outside (0, {top_mm:g}] mm: a disturbance "
+                       "reaches the flange at the half clearance")  # fmt: skip
+    try:
+        result = st.stability(
+            params, args.speed_kmh, amplitudes_m, duration_s=args.duration_s, options=options,
+            refine=not args.no_refine, progress=False if args.no_progress else True,
+        )  # fmt: skip
+    except (ConfigError, ParameterError) as exc:
+        raise CliError(str(exc)) from None
+    doc = result.to_dict()
+    if args.plot is not None:
+        _write_plots(args.plot, params, result, args)
+    if args.json:
+        from railjax.io.json_units import with_units
+
+        print_json(with_units(doc))
+    else:
+        _print_text(doc)
+    return 0

@@ -1,0 +1,178 @@
+"""Running stability by brute force (railjax.studies.stability), held to docs/stability.md §4.
+
+Three cars, each in one compiled program of a few members: the reference car with linear Kalker
+creep and the smooth hinge near its linear critical speed (the runs' small motion is the
+linearised car's), the reference car at friction 0.15 (saturating creep: flange hunting below the
+linear critical speed while small disturbances die out) and at conicity 0.3 (a limit cycle that
+grows from zero with the speed).
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from json_units import missing_units
+
+import railjax
+from railjax.analysis import limit_cycle as lc
+from railjax.analysis.critical_speed import find_critical_speed
+from railjax.analysis.modes import modes_vs_speed
+from railjax.studies import stability as st
+
+KALKER_SMOOTH = railjax.ModelOptions(creep_law="kalker", flange="smooth")
+SUBCRITICAL = {"speeds_kmh": [232.0, 236.0], "amplitudes_m": [5e-4, 6e-3]}
+
+
+@pytest.fixture(scope="module")
+def near_linear(params):
+    """Kalker + smooth hinge, a 0.2 mm disturbance at the linear critical speed -2..+2 km/h."""
+    lin = find_critical_speed(params, options=KALKER_SMOOTH)
+    speeds = lin.speed_kmh + np.array([-2.0, -1.0, 1.0, 2.0])
+    return lin, st.stability(params, speeds, [2e-4], options=KALKER_SMOOTH, duration_s=20.0)
+
+
+@pytest.fixture(scope="module")
+def low_friction(params):
+    car = railjax.with_values(params, mu=0.15)
+    return car, st.stability(car, **SUBCRITICAL, duration_s=20.0, refine=False)
+
+
+def test_small_disturbance_onset_is_the_linear_critical_speed(near_linear):
+    lin, res = near_linear
+    assert res.linear.speed_kmh == pytest.approx(lin.speed_kmh, abs=1e-9)
+    # The refinement splits the 2 km/h bracket around it into 5: the onset lies within one part
+    # (measured 0.07 km/h below it: a 2 % decay per 5 s window still counts as settled).
+    lo, hi = res.onset_bracket_kmh
+    assert lo < lin.speed_kmh + 0.05 and hi > lin.speed_kmh - 0.5
+    assert abs(res.nonlinear_critical_speed_kmh - lin.speed_kmh) < 0.5
+    assert res.small_disturbance_onset_kmh == res.nonlinear_critical_speed_kmh
+    assert res.bifurcation == "supercritical"
+    assert res.cycle()["reaches_flange"] is False
+
+
+def test_growth_rate_is_the_least_damped_eigenvalue(near_linear, params):
+    _, res = near_linear
+    sigma = [ms.max_real_part for ms in modes_vs_speed(params, res.grid.speeds_kmh,
+                                                       KALKER_SMOOTH).mode_sets]  # fmt: skip
+    # Eigenvalues -0.115, -0.058, +0.056, +0.113 1/s; the estimate from the two 5 s windows'
+    # peaks is within 0.0035 1/s of each (the other, faster-decaying modes still in the peaks).
+    np.testing.assert_allclose(res.grid.growth_rate[:, 0], sigma, rtol=0, atol=0.005)
+    names = [lc.OUTCOMES[o] for o in res.grid.outcome[:, 0]]
+    assert names[:2] == ["decaying", "decaying"] and set(names[2:]) == {"growing"}
+
+
+def test_small_cycle_frequency_is_the_critical_modes(near_linear):
+    lin, res = near_linear
+    # 1 km/h above: a 0.2 mm motion still growing, off the flange; measured within 0.05 %.
+    assert res.grid.amplitude_m[2, 0] < 1e-3
+    assert res.grid.frequency_hz[2, 0] == pytest.approx(lin.frequency_hz, rel=5e-3)
+
+
+def test_flange_hunting_below_the_linear_critical_speed_is_subcritical(low_friction):
+    car, res = low_friction
+    out = [[lc.OUTCOMES[o] for o in row] for row in res.grid.outcome]
+    # At 232 km/h the 0.5 mm disturbance dies out and the 6 mm one hunts on the flange.
+    assert out[0][0] in ("decayed", "decaying") and out[0][1] == "flange hunting"
+    assert res.nonlinear_critical_speed_kmh == 232.0 < res.linear.speed_kmh
+    assert res.bifurcation == "subcritical"
+    cycle = res.cycle()
+    assert cycle["reaches_flange"] and cycle["disturbance_mm"] == 6.0
+    # A flange cycle: a little beyond the half clearance, at a hunting frequency.
+    assert 6.0 < cycle["amplitude_mm"] < 6.6 and 3.0 < cycle["frequency_hz"] < 5.0
+
+
+def test_a_cycle_that_grows_from_zero_is_supercritical(params):
+    car = railjax.with_values(params, conicity=0.3)
+    res = st.stability(car, [158.0, 166.0, 168.0, 170.0], [5e-4, 3e-3], duration_s=20.0,
+                       refine=False)  # fmt: skip
+    assert res.bifurcation == "supercritical"
+    assert res.nonlinear_critical_speed_kmh == 166.0
+    assert not res.grid.sustained[0].any() and res.grid.sustained[1:].all()
+    amp = res.grid.amplitude_m[1:]
+    # One attractor: both disturbances end on the same cycle, which grows with the speed from
+    # about 2 mm, off the flange (measured 2.2, 3.1, 3.8 mm; the linear critical speed with
+    # Polach's one-sided slopes is 159.9 km/h).
+    np.testing.assert_allclose(amp[:, 0], amp[:, 1], rtol=0.02)
+    assert np.all(np.diff(amp[:, 0]) > 0) and amp.max() < 0.5 * float(car.track.clearance)
+
+
+def test_a_member_is_the_single_run_and_repeats_exactly(low_friction):
+    car, res = low_friction
+    run = st.hunting_run(car, 232.0, 6e-3, distance_m=res.settings["distance_m"])
+    n = round(res.settings["window_m"] / run.plan.save_spacing_m)
+    assert run.plan.step_m == res.settings["step_m"]
+    final = np.abs(run.series.u[-n:]).max()
+    assert final == pytest.approx(res.grid.amplitude_m[0, 1], rel=1e-12)
+    again = st.stability(car, **SUBCRITICAL, duration_s=20.0, refine=False)
+    for name in ("outcome", "amplitude_m", "growth_rate", "frequency_hz"):
+        np.testing.assert_array_equal(getattr(again.grid, name), getattr(res.grid, name))
+
+
+def test_classify_follows_the_stated_decay_test():
+    a = np.array([5e-6, 1.0e-3, 1.0e-3, 1.0e-3, 6.5e-3, 6.5e-3, 2e-3])
+    p = np.array([1e-5, 1.1e-3, 1.0e-3, 0.9e-3, 6.5e-3, 7.0e-3, 2e-3])
+    dv = np.array([False] * 6 + [True])
+    got = lc.classify(a, p, dv, 6e-3, floor_m=1e-5, settle_tol=0.02)
+    assert [lc.OUTCOMES[g] for g in got] == [
+        "decayed", "decaying", "limit cycle", "growing", "flange hunting", "decaying", "diverged"
+    ]  # fmt: skip
+
+
+def test_crossing_frequency_of_a_sampled_sine():
+    t = np.arange(0, 3.0, 1e-3)
+    x = 0.3 + np.sin(2 * np.pi * 4.3 * t + 0.4)
+    assert float(lc.crossing_frequency(x, 1e-3)) == pytest.approx(4.3, rel=1e-4)
+    assert np.isnan(float(lc.crossing_frequency(np.ones(50), 1e-3)))
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"amplitudes_m": [0.0]}, "outside"),
+        ({"amplitudes_m": [7e-3]}, "half clearance"),
+        ({"amplitudes_m": [float("nan")]}, "outside"),
+        ({"amplitudes_m": ["1"]}, "numbers"),
+        ({"duration_s": 0.05}, "too short"),
+        ({"settle_tol": 1.5}, "settle_tol"),
+        ({"speeds_kmh": [1000.0]}, "outside"),
+    ],
+)
+def test_bad_arguments_are_refused_before_any_run(params, kwargs, match, no_work):
+    args = {"speeds_kmh": [200.0], "amplitudes_m": [1e-3], **kwargs}
+    with pytest.raises(railjax.ConfigError, match=match):
+        st.stability(params, **args)
+
+
+def test_command_line_json_and_figures(low_friction, tmp_path, capsys):
+    from railjax.cli import main
+
+    speeds = ",".join(f"{v:g}" for v in SUBCRITICAL["speeds_kmh"])
+    amps = ",".join(f"{a * 1e3:g}" for a in SUBCRITICAL["amplitudes_m"])
+    argv = ["stability", "--speed-kmh", speeds, "--amplitudes-mm", amps, "--set", "mu=0.15",
+            "--no-refine", "--json", "--plot", str(tmp_path)]  # fmt: skip
+    assert main(argv) == 0
+    out, err = capsys.readouterr()
+    doc = json.loads(out)
+    _, res = low_friction
+    assert doc["nonlinear_critical_speed_kmh"] == res.nonlinear_critical_speed_kmh
+    assert doc["linear_critical_speed_kmh"] == pytest.approx(res.linear.speed_kmh)
+    assert doc["bifurcation"] == "subcritical"
+    assert len(doc["members"]) == 4 and {m["outcome"] for m in doc["members"]} <= set(lc.OUTCOMES)
+    assert missing_units(doc) == []
+    for name in ("bifurcation.png", "hunting.png"):
+        assert (tmp_path / name).stat().st_size > 20_000, name
+    assert "wrote" in err
+
+
+def test_command_line_refusals(capsys, tmp_path):
+    from test_cli_guards import refused
+
+    base = ["stability", "--speed-kmh", "200"]
+    assert "--speed-kmh" in refused(capsys, ["stability", "--speed-kmh", "1:2:x"])
+    assert "--amplitudes-mm 7" in refused(capsys, [*base, "--amplitudes-mm", "7"], eager_ok=True)
+    assert "--duration-s" in refused(capsys, [*base, "--duration-s", "0.05"], eager_ok=True)
+    line = refused(capsys, ["stability", "--speed-kmh", "180:280:41", "--max-memory-gb", "1e-4"],
+                   eager_ok=True)  # fmt: skip
+    assert "memory" in line
