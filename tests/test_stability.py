@@ -151,7 +151,8 @@ def test_command_line_json_and_figures(low_friction, tmp_path, capsys):
     speeds = ",".join(f"{v:g}" for v in SUBCRITICAL["speeds_kmh"])
     amps = ",".join(f"{a * 1e3:g}" for a in SUBCRITICAL["amplitudes_m"])
     argv = ["stability", "--speed-kmh", speeds, "--amplitudes-mm", amps, "--set", "mu=0.15",
-            "--no-refine", "--json", "--plot", str(tmp_path)]  # fmt: skip
+            "--no-refine", "--ramp", "--ramp-rate-kmh-s", "4", "--continuation", "--json",
+            "--plot", str(tmp_path)]  # fmt: skip
     assert main(argv) == 0
     out, err = capsys.readouterr()
     doc = json.loads(out)
@@ -161,7 +162,10 @@ def test_command_line_json_and_figures(low_friction, tmp_path, capsys):
     assert doc["bifurcation"] == "subcritical"
     assert len(doc["members"]) == 4 and {m["outcome"] for m in doc["members"]} <= set(lc.OUTCOMES)
     assert missing_units(doc) == []
-    for name in ("bifurcation.png", "hunting.png"):
+    # 236 -> 232 km/h: the flange orbit outlives the ramp; continuation holds it at both speeds.
+    assert doc["ramp"]["rates_kmh_s"] == [4.0, 2.0] and doc["ramp"]["persists"] == [True, True]
+    assert doc["continuation"]["collapse_kmh"] == 232.0
+    for name in ("bifurcation.png", "hunting.png", "ramp.png"):
         assert (tmp_path / name).stat().st_size > 20_000, name
     assert "wrote" in err
 
@@ -176,3 +180,30 @@ def test_command_line_refusals(capsys, tmp_path):
     line = refused(capsys, ["stability", "--speed-kmh", "180:280:41", "--max-memory-gb", "1e-4"],
                    eager_ok=True)  # fmt: skip
     assert "memory" in line
+
+
+def test_ramp_at_the_slower_rate_agrees_with_brute_force(low_friction):
+    from railjax.studies.stability_paths import speed_ramp
+
+    car, res = low_friction
+    ramp = speed_ramp(car, 245.0, 215.0, rate_kmh_s=2.0)
+    assert not ramp.persists.any() and not ramp.diverged.any()
+    v_nl = res.nonlinear_critical_speed_kmh  # 232 km/h on this grid, 231.8 refined
+    # The orbit lags behind the falling speed (slowly near the fold): measured 223.8 km/h at
+    # 2 km/h per s and 227.0 at 1, 230.2 extrapolated to rate zero.
+    assert ramp.estimate_kmh[0] < ramp.estimate_kmh[1] < v_nl
+    assert ramp.estimate_kmh[1] == pytest.approx(v_nl, rel=0.03)
+    assert ramp.extrapolated_kmh == pytest.approx(v_nl, rel=0.01)
+    assert ramp.rate_bias_kmh == pytest.approx(ramp.estimate_kmh[1] - ramp.estimate_kmh[0])
+
+
+def test_continuation_collapses_where_brute_force_finds_the_onset(low_friction, params):
+    from railjax.studies.stability_paths import continuation
+
+    car, res = low_friction
+    # Two cars, one compiled call: the friction-0.15 car and the reference car (brute force:
+    # 232 and 241.6 km/h).
+    cont = continuation([car, params], np.arange(246.0, 226.0, -2.0), duration_s=10.0)
+    assert cont.collapse_kmh.tolist() == [232.0, 242.0]
+    held = cont.outcome[0] >= lc.LIMIT_CYCLE
+    assert held[: list(cont.speeds_kmh).index(232.0) + 1].all() and not held[-1]

@@ -7,8 +7,12 @@ motion. ``--json`` prints ``nonlinear_critical_speed_kmh``, ``onset_bracket_kmh`
 ``"supercritical"``, null without sustained motion), ``cycle`` (amplitude, frequency, outcome and
 whether it reaches the flange, at the non-linear critical speed), ``runs`` (durations, windows, the
 decay test) and ``members``, one record per run (``speed_kmh``, ``disturbance_mm``, ``outcome``,
-``amplitude_mm``, ``growth_rate`` [1/s], ``frequency_hz``, ``refinement``). ``--plot DIR`` writes
-``bifurcation.png`` and ``hunting.png`` (time histories below and at the onset).
+``amplitude_mm``, ``growth_rate`` [1/s], ``frequency_hz``, ``refinement``). ``--ramp`` adds
+``ramp`` (:func:`railjax.studies.stability_paths.speed_ramp` from the highest to the lowest speed:
+``estimate_kmh`` at the rate and at half of it, ``rate_bias_kmh``, ``extrapolated_kmh``) and
+``--continuation`` adds ``continuation`` (``collapse_kmh``: the lowest speed the orbit held).
+``--plot DIR`` writes ``bifurcation.png``, ``hunting.png`` (time histories below and at the
+onset) and, with ``--ramp``, ``ramp.png``.
 """
 
 from __future__ import annotations
@@ -97,6 +101,16 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         action="store_true",
         help="no refinement batch below the first sustained motion",
     )
+    p.add_argument("--ramp", action="store_true",
+                   help="also a speed ramp from the highest to the lowest speed, at "
+                   "--ramp-rate-kmh-s and at half of it, from the flange (JSON: ramp)")  # fmt: skip
+    p.add_argument("--ramp-rate-kmh-s", type=float, default=2.0, metavar="A",
+                   help="deceleration of --ramp [km/h per s] (default: %(default)g; GENSYS's "
+                   "recipe uses 5, whose lag is larger: docs/stability.md)")  # fmt: skip
+    p.add_argument("--continuation", action="store_true",
+                   help="also lower the speed over the speeds given, each run starting from "
+                   "the last one's end, from the flange at the highest (JSON: "
+                   "continuation)")  # fmt: skip
     add_vehicle_arguments(p)
     p.add_argument(
         "--plot", type=Path, default=None, metavar="DIR",
@@ -124,6 +138,15 @@ def _print_text(doc: dict) -> None:
         )
     lin = "none in 5-600 km/h" if v_lin is None else f"{v_lin:.1f} km/h"
     print(f"linear critical speed ({doc['runs']['creep_law']}): {lin}")
+    if "ramp" in doc:
+        r = doc["ramp"]
+        est = ", ".join("none" if e is None else f"{e:.1f} km/h" for e in r["estimate_kmh"])
+        rates = " and ".join(f"{a:g}" for a in r["rates_kmh_s"])
+        print(f"speed ramp at {rates} km/h per s: hunting dies at {est}")
+    if "continuation" in doc:
+        c = doc["continuation"]["collapse_kmh"]
+        held = "never held" if c is None else f"held down to {c:.1f} km/h"
+        print(f"continuation: the orbit {held}")
     counts: dict = {}
     for m in doc["members"]:
         counts[m["outcome"]] = counts.get(m["outcome"], 0) + 1
@@ -141,7 +164,7 @@ def _write_plots(outdir: Path, params, result, args) -> None:
     from railjax.studies.stability import hunting_run
 
     outdir.mkdir(parents=True, exist_ok=True)
-    fig, ax = plt.subplots(figsize=(9, 5.5), layout="constrained")
+    fig, ax = plt.subplots(figsize=(11, 5.5), layout="constrained")
     plot_bifurcation(result, ax=ax)
     save_figure(fig, outdir / "bifurcation.png")
     v_nl = result.nonlinear_critical_speed_kmh
@@ -160,6 +183,23 @@ def _write_plots(outdir: Path, params, result, args) -> None:
                  hunting_run(params, v_nl, a, distance_m=dist, options=options)))  # fmt: skip
     axes = plot_hunting(runs, half_clearance_m=result.settings["half_clearance_m"])
     save_figure(axes[0, 0].figure, outdir / "hunting.png")
+
+
+def _or_none(x: float):
+    return float(x) if math.isfinite(x) else None
+
+
+def _write_ramp(path: Path, ramp, result) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from railjax.io.stability_plots import plot_ramp
+
+    fig, ax = plt.subplots(figsize=(9, 5), layout="constrained")
+    plot_ramp(ramp, ax=ax, nonlinear_critical_kmh=result.nonlinear_critical_speed_kmh)
+    save_figure(fig, path)
 
 
 def run(args) -> int:
@@ -186,8 +226,28 @@ def run(args) -> int:
     except (ConfigError, ParameterError) as exc:
         raise CliError(str(exc)) from None
     doc = result.to_dict()
+    ramp = None
+    try:
+        if args.ramp:
+            from railjax.studies.stability_paths import speed_ramp
+
+            v = args.speed_kmh
+            ramp = speed_ramp(params, float(max(v)), float(min(v)),
+                              rate_kmh_s=args.ramp_rate_kmh_s, options=options)  # fmt: skip
+            doc["ramp"] = ramp.to_dict()
+        if args.continuation:
+            from railjax.studies.stability_paths import continuation
+
+            cont = continuation(params, args.speed_kmh, duration_s=args.duration_s,
+                                options=options)  # fmt: skip
+            doc["continuation"] = {"collapse_kmh": _or_none(cont.collapse_kmh[0]),
+                                   **cont.settings}  # fmt: skip
+    except (ConfigError, ParameterError) as exc:
+        raise CliError(str(exc)) from None
     if args.plot is not None:
         _write_plots(args.plot, params, result, args)
+        if ramp is not None:
+            _write_ramp(args.plot / "ramp.png", ramp, result)
     if args.json:
         from railjax.io.json_units import with_units
 

@@ -52,7 +52,8 @@ def plot_bifurcation(result, ax=None):
         fontsize="medium",
     )
     ax.grid(alpha=0.3)
-    ax.legend(fontsize="small", loc="upper left")
+    # Beside the axes: the branches fill the upper left (flange) and the lower right.
+    ax.legend(fontsize="small", loc="upper left", bbox_to_anchor=(1.01, 1.0))
     return ax
 
 
@@ -87,3 +88,28 @@ def plot_hunting(runs, *, half_clearance_m: float, zoom_s: float = 1.0, axes=Non
     axes[-1, 0].set_xlabel("time [s]")
     axes[-1, 1].set_xlabel("time [s]")
     return axes
+
+
+def plot_ramp(ramp, *, nonlinear_critical_kmh: float | None = None, ax=None):
+    """The speed ramp's envelope against the falling speed, one line per rate (a ``RampResult``)."""
+    ax = new_axes(ax)
+    for i, a in enumerate(ramp.rates_kmh_s):
+        est = ramp.estimate_kmh[i]
+        tail = f": dies at {est:.1f} km/h" if np.isfinite(est) else ""
+        (line,) = ax.plot(ramp.speed_kmh[i], ramp.envelope_m[i] * 1e3, lw=1.2,
+                          label=f"{a:g} km/h per s{tail}")  # fmt: skip
+        if np.isfinite(est):
+            ax.axvline(est, color=line.get_color(), ls=":", lw=1.0)
+    if nonlinear_critical_kmh is not None and np.isfinite(nonlinear_critical_kmh):
+        ax.axvline(nonlinear_critical_kmh, color="k", lw=1.0,
+                   label=f"brute force: {nonlinear_critical_kmh:.1f} km/h")  # fmt: skip
+    dead = ramp.settings["dead_amplitude_mm"]
+    ax.axhline(dead, color="0.4", ls="--", lw=0.8, label=f"hunting dead below {dead:g} mm")
+    ax.invert_xaxis()  # the speed falls: time runs left to right
+    ax.set_xlabel("speed [km/h] (falling)")
+    ax.set_ylabel(f"envelope of max |u| over {ramp.settings['envelope_s']:g} s [mm]")
+    ax.set_ylim(bottom=0.0)
+    ax.set_title("Speed ramp on ideal track from the flange", fontsize="medium")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize="small")
+    return ax
