@@ -43,7 +43,10 @@ SPREAD_TESTS = {"test_the_quick_command_lines_in_the_docs_run_as_printed"}
 
 # Independent runs that repeat a file's problem at the same sizes: run on that file's worker after
 # it, they load its compiled programs from the cache instead of compiling them beside it.
-AFTER = {"test_notebook_runs[04_identify_paper_parameters.ipynb]": "test_identify.py"}
+AFTER = {
+    "test_notebook_runs[04_identify_paper_parameters.ipynb]": "test_identify.py",
+    "test_notebook_runs[05_running_stability.ipynb]": "test_stability.py",
+}
 
 
 def pytest_collection_modifyitems(config, items):

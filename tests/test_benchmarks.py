@@ -215,3 +215,14 @@ def test_table_cost_script_runs(capsys):
     out = json.loads(capsys.readouterr().out)
     assert out["table_points"] == 57  # the 0.25 mm table over +/- 7 mm
     assert out["field_ratio_table_vs_linear"] > 0 and out["sweep_ratio_table_vs_linear"] > 0
+
+
+@pytest.mark.slow
+def test_stability_script_runs(capsys):
+    _load("stability").main(
+        ["--lo", "230", "--hi", "240", "--speeds", "2", "--amplitudes-mm", "6", "--duration-s",
+         "1", "--loop-members", "1", "--json"]
+    )  # fmt: skip
+    out = json.loads(capsys.readouterr().out)
+    assert out["ratio_loop_vs_batched"] > 0 and out["first_call_s"] > 0
+    assert out["linear_critical_speed_kmh"] == pytest.approx(233.7, abs=0.1)

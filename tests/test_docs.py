@@ -79,7 +79,8 @@ def test_nothing_cites_a_document_outside_the_repository():
 # Placeholders the command lines use, each replaced by a value of its kind before parsing.
 PLACEHOLDERS = {"$i": "0", "HOST:PORT": "host0:12345", "NAME=VALUE": "conicity=0.2",
                 "NAME=LO:HI": "conicity=0.1:0.3", "LMIN:LMAX": "1:120", "DIR": "out",
-                "N": "2", "L": "100", "P": "dumitriu2016", "I": "0", "S": "1.0"}  # fmt: skip
+                "N": "2", "L": "100", "P": "dumitriu2016", "I": "0", "S": "1.0",
+                "LO:HI:N": "180:280:21"}  # fmt: skip
 
 
 def _shell_commands(path: Path) -> list[str]:
@@ -170,9 +171,10 @@ def _calls(code: str):
 
 
 def test_the_api_guide_examples_at_their_printed_sizes_call_the_api_as_it_is():
-    # Tuning, identification and the multi-host sweep take minutes to hours at the sizes printed;
-    # each runs as printed at reduced size (test_tune.py, test_identify.py: their modules'
-    # problems; test_identify_geometry.py: the grid search; test_distributed.py: over two
+    # Tuning, identification, the stability study and the multi-host sweep take from a minute
+    # to hours at the sizes printed; each runs as printed at reduced size (test_tune.py,
+    # test_identify.py: their modules' problems; test_identify_geometry.py: the grid search;
+    # test_stability.py: brute force, ramp and continuation; test_distributed.py: over two
     # processes). Here the text as printed, sizes
     # included, is checked against the API: every name imported, every keyword passed.
     import importlib
@@ -184,7 +186,7 @@ def test_the_api_guide_examples_at_their_printed_sizes_call_the_api_as_it_is():
                    "identify": railjax.IdentifySettings,
                    "identify_geometry": railjax.IdentifySettings}  # fmt: skip
     blocks = _python_blocks(DOCS / "api.md")[2:]
-    assert len(blocks) == 4
+    assert len(blocks) == 5
     bound = 0
     for code in blocks:
         for module, names in re.findall(r"^from (railjax[\w.]*) import (.+)$", code, re.M):
@@ -196,7 +198,11 @@ def test_the_api_guide_examples_at_their_printed_sizes_call_the_api_as_it_is():
             signature.bind(*range(n_args), **dict.fromkeys(keywords))
             # What a **settings catch-all takes must be a field of the object it stands for.
             loose = set(keywords) - set(signature.parameters)
-            if loose:
+            if loose and name == "with_values":  # parameter names, SI
+                from railjax.model.names import UNITS
+
+                assert loose <= set(UNITS), f"railjax.with_values: {sorted(loose - set(UNITS))}"
+            elif loose:
                 fields = {f.name for f in dataclasses.fields(SETTINGS_OF[name])}
                 assert loose <= fields, f"railjax.{name}: {sorted(loose - fields)}"
             bound += 1

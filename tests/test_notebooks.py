@@ -11,6 +11,12 @@ NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
 EXPECTED = {
     "02_parameter_study.ipynb": ("lowest worst-point rms", "0 diverged"),
     "03_damper_tuning.ipynb": ("relative error", "held-out objective lowered", "fresh seeds"),
+    "05_running_stability.ipynb": (
+        "non-linear critical speed",
+        "bifurcation subcritical",
+        "hunting dies at",
+        "the orbit held down to",
+    ),
     "04_identify_paper_parameters.ipynb": (
         "Jacobian vs central differences",
         "relative standard error of",

@@ -22,7 +22,8 @@ from railjax.analysis.modes import modes_vs_speed
 from railjax.studies import stability as st
 
 KALKER_SMOOTH = railjax.ModelOptions(creep_law="kalker", flange="smooth")
-SUBCRITICAL = {"speeds_kmh": [232.0, 236.0], "amplitudes_m": [5e-4, 6e-3]}
+# The low-friction grid; notebooks/05 runs the same shapes at reduced size (shared programs).
+SUBCRITICAL = {"speeds_kmh": [232.0, 248.0], "amplitudes_m": [5e-4, 6e-3]}
 
 
 @pytest.fixture(scope="module")
@@ -162,7 +163,7 @@ def test_command_line_json_and_figures(low_friction, tmp_path, capsys):
     assert doc["bifurcation"] == "subcritical"
     assert len(doc["members"]) == 4 and {m["outcome"] for m in doc["members"]} <= set(lc.OUTCOMES)
     assert missing_units(doc) == []
-    # 236 -> 232 km/h: the flange orbit outlives the ramp; continuation holds it at both speeds.
+    # 248 -> 232 km/h: the flange orbit outlives the ramp; continuation holds it at both speeds.
     assert doc["ramp"]["rates_kmh_s"] == [4.0, 2.0] and doc["ramp"]["persists"] == [True, True]
     assert doc["continuation"]["collapse_kmh"] == 232.0
     for name in ("bifurcation.png", "hunting.png", "ramp.png"):
