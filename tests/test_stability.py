@@ -208,3 +208,19 @@ def test_continuation_collapses_where_brute_force_finds_the_onset(low_friction, 
     assert cont.collapse_kmh.tolist() == [232.0, 242.0]
     held = cont.outcome[0] >= lc.LIMIT_CYCLE
     assert held[: list(cont.speeds_kmh).index(232.0) + 1].all() and not held[-1]
+
+
+def test_tune_takes_the_stability_term_with_a_passing_gradient_check(capsys):
+    from railjax.cli import main
+
+    # At 220 km/h (1.1 x vmax) the reference car's flange-reaching disturbance dies out.
+    args = ["tune", "--params", "c_xc", "--seeds", "1", "--validation-seeds", "1", "--length-m",
+            "20", "--lead-in-m", "60", "--stability-kmh", "220", "--stability-weight", "2",
+            "--steps", "1", "--check-gradient", "--json"]  # fmt: skip
+    assert main(args) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["gradient_check_rel_err"] < 1e-5  # measured 5e-9 with c_xc and c_yc
+    assert doc["settings"]["objective"]["stability_kmh"] == 220.0
+    decay = [h["stability_decay"] for h in doc["history"]]
+    assert len(decay) == 2 and all(0.0 < d < 0.2 for d in decay)
+    assert missing_units(doc) == []

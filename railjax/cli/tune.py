@@ -44,6 +44,8 @@ TUNE_UNITS: dict[str, str] = {
     "flange_fraction": "1",
     "point_weights": "1",
     "n_diverged": "1",
+    "stability_weight": "m/s^2",
+    "stability_decay": "1",
 }
 """Units of the ``--json`` keys that name none (:mod:`railjax.io.json_units`), as the
 :class:`~railjax.studies.objective.Objective` states them; besides these, the term weights are
@@ -109,6 +111,16 @@ def _add_objective_options(p: argparse.ArgumentParser) -> None:
         "--flange-weight", type=float, default=0.0, metavar="W",
         help="weight [m/s^2] of a smooth penalty on max |u| beyond 0.9 x the half flange "
         "clearance (default: 0, off)",
+    )  # fmt: skip
+    g.add_argument(
+        "--stability-kmh", type=float, default=None, metavar="V",
+        help="add the non-linear stability term at V [km/h] (e.g. 1.1 x --vmax-kmh): how a "
+        "flange-reaching disturbance decays on ideal track, 0.75 when hunting, 0 when it dies "
+        "out (docs/stability.md; default: off)",
+    )  # fmt: skip
+    g.add_argument(
+        "--stability-weight", type=float, default=1.0, metavar="W",
+        help="weight [m/s^2] of --stability-kmh's term (default: %(default)g)",
     )  # fmt: skip
 
 
@@ -312,6 +324,8 @@ def _tuning_problem(args):
         objective=_objective(args.objective),
         min_critical_kmh=args.min_critical_kmh,
         flange_weight=args.flange_weight,
+        stability_kmh=args.stability_kmh,
+        stability_weight=args.stability_weight,
         length_m=args.length_m,
         lead_in_m=args.lead_in_m,
         options=ModelOptions(creep_law=args.creep_law, flange=args.flange),

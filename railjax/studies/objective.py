@@ -24,6 +24,7 @@ from railjax.common.errors import ConfigError
 from railjax.common.units import check_speed_kmh
 from railjax.model import linearise
 from railjax.solve.integrate import POINTS
+from railjax.solve.plan import RunPlan
 
 __all__ = [
     "DIVERGED_PENALTY",
@@ -62,6 +63,14 @@ class Objective:
         flange_fraction: the flange penalty starts near this fraction of the half clearance.
         flange_scale_m: width of the flange penalty's softplus [m].
         diverged_penalty: value of a diverged member [m/s^2].
+        stability_kmh: speed [km/h] of the non-linear stability term
+            (:func:`railjax.studies.stability.decay_measure`: how a flange-reaching disturbance
+            decays on ideal track, about 0.75 on a hunting orbit, 0 when it dies out); ``None``:
+            no such term.
+        stability_weight: its weight [m/s^2].
+        stability_duration_s: its run [s].
+        stability_plan: that run's static layout; :func:`railjax.tuning_problem` sets it (for the
+            box of the tuned parameters).
     """
 
     terms: Mapping[str, float] | tuple = (("rms_worst", 1.0),)
@@ -73,6 +82,10 @@ class Objective:
     flange_fraction: float = 0.9
     flange_scale_m: float = 2.5e-4
     diverged_penalty: float = DIVERGED_PENALTY
+    stability_kmh: float | None = None
+    stability_weight: float = 1.0
+    stability_duration_s: float = 10.0
+    stability_plan: RunPlan | None = None
 
     def __post_init__(self):
         terms = self.terms
@@ -100,12 +113,18 @@ class Objective:
             v = check_speed_kmh(self.min_critical_kmh, name="min_critical_kmh")
             object.__setattr__(self, "min_critical_kmh", v)
         # Each a float (hashable, compared by value), one number each.
-        for name in ("critical_weight", "flange_weight", "diverged_penalty"):
+        if self.stability_kmh is not None:
+            v = check_speed_kmh(self.stability_kmh, name="stability_kmh")
+            object.__setattr__(self, "stability_kmh", v)
+        if self.stability_plan is not None and not isinstance(self.stability_plan, RunPlan):
+            raise ConfigError("stability_plan must be a RunPlan (railjax.tuning_problem sets it)")
+        for name in ("critical_weight", "flange_weight", "diverged_penalty", "stability_weight"):
             v = check_number(getattr(self, name), name, finite=False)
             if not (math.isfinite(v) and v >= 0):
                 raise ConfigError(f"{name} must be >= 0, got {v!r}")
             object.__setattr__(self, name, v)
-        for name in ("critical_scale", "flange_fraction", "flange_scale_m"):
+        for name in ("critical_scale", "flange_fraction", "flange_scale_m",
+                     "stability_duration_s"):  # fmt: skip
             v = check_number(getattr(self, name), name, finite=False)
             if not (math.isfinite(v) and v > 0):
                 raise ConfigError(f"{name} must be > 0, got {v!r}")
@@ -113,7 +132,9 @@ class Objective:
 
     def settings(self) -> dict:
         """Plain values for reports."""
-        return dataclasses.asdict(self) | {"terms": dict(self.terms)}
+        out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        out.pop("stability_plan")  # a static layout, not a setting
+        return out | {"terms": dict(self.terms), "point_weights": list(self.point_weights)}
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -165,6 +186,18 @@ class Objective:
             loss = loss + penalty
             aux["growth_rate_per_s"] = g
             aux["critical_penalty"] = penalty
+        if self.stability_kmh is not None:
+            if self.stability_plan is None:
+                raise ConfigError(
+                    "the stability term needs its run: build the objective through "
+                    "railjax.tuning_problem (or set stability_plan, "
+                    "railjax.studies.stability.decay_plan)"
+                )
+            from railjax.studies.stability import decay_measure
+
+            d = decay_measure(model, self.stability_plan, self.stability_kmh)
+            loss = loss + self.stability_weight * d
+            aux["stability_decay"] = d
         return loss, aux
 
 

@@ -41,7 +41,19 @@ plus two smooth penalties:
   exact for the simple eigenvalues this car has (checked against finite differences in the tests);
 * **flange** (off unless ``flange_weight > 0``): ``flange_weight * softplus((u - u_ref) / s)``
   with ``u`` the largest wheelset displacement of the member and ``u_ref = flange_fraction``
-  times the half clearance.
+  times the half clearance;
+
+and one term of the non-linear behaviour (off unless ``stability_kmh`` is given):
+
+* **stability_decay**: ``stability_weight * D`` with ``D`` =
+  :func:`railjax.studies.stability.decay_measure` at ``stability_kmh`` (e.g. 1.1 x vmax): one
+  run on ideal track from the wheelsets and bogies displaced to the flange, ``D`` the rms of ``u``
+  over its final quarter divided by the half clearance: about 0.75 on a hunting orbit, 0 once the
+  motion dies out (docs/stability.md). It runs with the smooth flange hinge whatever the
+  problem's flange option, so that it has a derivative everywhere. Measured (dumitriu2016,
+  ``c_xc`` and ``c_yc``): against central differences 5e-9 at 220 km/h, where the motion dies
+  out; on a hunting orbit (250 km/h) the hinge curves the objective on the scale of a 1e-4
+  relative step, and the differences need 1e-6 (2e-6 there, 8e-3 at 1e-4).
 
 **Failures**: a member that diverged (non-finite, derailed, lifted wheel; see
 :mod:`railjax.solve.integrate`) contributes :attr:`Objective.diverged_penalty` (10 m/s^2, about 30
@@ -197,6 +209,8 @@ def _history(problem, run) -> list[dict]:
             "params": problem.tunable.as_dict(h["z"]),
             "n_diverged": int(h["aux"]["n_diverged"]),
             "gradient": h["gradient"],
+            **({"stability_decay": float(h["aux"]["stability_decay"])}
+               if "stability_decay" in h["aux"] else {}),  # fmt: skip
         }
         for h in run.history
     ]

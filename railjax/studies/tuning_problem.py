@@ -222,6 +222,8 @@ def tuning_problem(
     min_critical_kmh: float | None = None,
     critical_margin: float = 1.1,
     flange_weight: float = 0.0,
+    stability_kmh: float | None = None,
+    stability_weight: float = 1.0,
     config: RunConfig | None = None,
     track: TrackSpec = TrackSpec(),
     **settings,
@@ -247,6 +249,10 @@ def tuning_problem(
         critical_margin: see ``min_critical_kmh``.
         flange_weight: weight of the flange penalty [m/s^2] (0: off; see :class:`Objective`),
             unless ``objective`` is an :class:`Objective`.
+        stability_kmh: speed [km/h] of the non-linear stability term (how a flange-reaching
+            disturbance decays on ideal track, :func:`railjax.studies.stability.decay_measure`;
+            e.g. 1.1 x vmax), unless ``objective`` is an :class:`Objective`; ``None``: off.
+        stability_weight: its weight [m/s^2].
         config: run of every member (default: 500 m evaluated, metrics only).
         track: track synthesis settings.
         **settings: :class:`railjax.solve.plan.RunConfig` fields replacing those of ``config``.
@@ -265,7 +271,9 @@ def tuning_problem(
         if not (math.isfinite(critical_margin) and critical_margin > 0):
             raise ConfigError(f"critical_margin must be > 0, got {critical_margin!r}")
         v_crit = critical_margin * vmax_kmh if min_critical_kmh is None else min_critical_kmh
-        objective = Objective(terms=objective, min_critical_kmh=v_crit, flange_weight=flange_weight)
+        objective = Objective(terms=objective, min_critical_kmh=v_crit, flange_weight=flange_weight,
+                              stability_kmh=stability_kmh,
+                              stability_weight=stability_weight)  # fmt: skip
     speeds = check_speeds_kmh(speeds_kmh, name="speeds_kmh")
     config = _series_for(objective, config)
     scale = alignment_scale
@@ -292,6 +300,13 @@ def tuning_problem(
     # that needs a finer step shows as a diverged member (penalised), never as a silently wrong
     # one.
     (plan,) = stable_plans(config, params, tunable.box, speeds)
+    if objective.stability_kmh is not None and objective.stability_plan is None:
+        from railjax.studies.member_objective import box_cars
+        from railjax.studies.stability import decay_plan
+
+        stab = decay_plan(config, box_cars(params, tunable.box), objective.stability_kmh,
+                          objective.stability_duration_s)  # fmt: skip
+        objective = dataclasses.replace(objective, stability_plan=stab)
     track.validate(plan.track_length_m, config.lead_in_m)
     if "nmv_worst" in objective.names:
         _check_comfort_block(plan, speeds)
