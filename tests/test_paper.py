@@ -356,6 +356,8 @@ def test_cli_summary_is_short_and_names_the_files(study):
             cell = report["acceleration"][quality][speed]["centre"]
             assert f"max {cell['max']['median']:.3f}, rms {cell['rms']['median']:.3f}" in text
     assert f"linear critical speed {report['critical_mode']['speed_kmh']:.1f} km/h" in text
+    v_nl = report["stability"]["cars"]["dumitriu2016"]["nonlinear_critical_speed_kmh"]
+    assert f"non-linear critical speed {v_nl:.1f} km/h" in text
 
 
 @pytest.mark.parametrize(
@@ -569,3 +571,19 @@ def test_run_paper_study_takes_a_config_or_its_settings(tmp_path):
     with pytest.raises(TypeError, match="n_seed"):
         paper.run_paper_study(tmp_path / "r", n_seed=3)
     assert not (tmp_path / "r").exists()
+
+
+def test_stability_section_reports_both_cars(study):
+    out, report = study
+    sec = report["stability"]
+    assert list(sec["cars"]) == ["dumitriu2016", "dumitriu2016-identified"]
+    # Small size: 240 and 300 km/h, then the refinement between them; the linear critical
+    # speeds with Polach are 233.7 and 266.6 km/h.
+    for car, v_lin in zip(sec["cars"].values(), (233.7, 266.6), strict=True):
+        assert 240.0 < car["nonlinear_critical_speed_kmh"] <= 300.0
+        assert car["linear_critical_speed_kmh"] == pytest.approx(v_lin, abs=0.5)
+        assert car["bifurcation"] in ("subcritical", "supercritical")
+        assert car["cycle"]["reaches_flange"] in (True, False)
+    md = (out / "report.md").read_text()
+    assert "## Running stability (non-linear critical speed)" in md
+    assert "| dumitriu2016-identified |" in md

@@ -224,6 +224,11 @@ def summary_text(report: dict, cfg) -> str:
     if crit.get("found"):
         lines.append(f"linear critical speed {crit['speed_kmh']:.1f} km/h ({crit['mode']}, "
                      f"{crit['frequency_hz']:.2f} Hz)")  # fmt: skip
+    stab = (report.get("stability") or {}).get("cars", {}).get(cfg.preset)
+    if crit.get("found") and stab and stab["nonlinear_critical_speed_kmh"] is not None:
+        # On the same line: the summary stays under 20 lines.
+        lines[-1] += (f"; non-linear critical speed {stab['nonlinear_critical_speed_kmh']:.1f} "
+                      f"km/h ({stab['bifurcation']}, Polach, ideal track)")  # fmt: skip
     lines.append("files:")
     for path in report["files"].values():
         p = Path(path)

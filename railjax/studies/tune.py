@@ -209,8 +209,11 @@ def _history(problem, run) -> list[dict]:
             "params": problem.tunable.as_dict(h["z"]),
             "n_diverged": int(h["aux"]["n_diverged"]),
             "gradient": h["gradient"],
-            **({"stability_decay": float(h["aux"]["stability_decay"])}
-               if "stability_decay" in h["aux"] else {}),  # fmt: skip
+            **(
+                {"stability_decay": float(h["aux"]["stability_decay"])}
+                if "stability_decay" in h["aux"]
+                else {}
+            ),  # fmt: skip
         }
         for h in run.history
     ]

@@ -27,6 +27,7 @@ from railjax.studies.paper.scenario import (
     STATISTICS,
     speed_key,
 )
+from railjax.studies.paper.stability import stability_markdown
 
 __all__ = [
     "discussion_line",
@@ -546,6 +547,7 @@ def render_markdown(report: dict) -> str:
     ]
     if report.get("validation"):
         lines += _md_validation(report["validation"])
+    lines += stability_markdown(report)
     lines += profile_markdown(report)
     if report.get("sensitivity"):
         lines += _md_sensitivity(report["sensitivity"])

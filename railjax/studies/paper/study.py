@@ -16,7 +16,9 @@
    and track scenario (:func:`railjax.model.presets.preset_scenario`) over the same qualities,
    speeds and seeds, and its modes, side by side with the reference (``report["validation"]``);
    nothing is refitted;
-5. optionally :func:`sensitivity_study`: QN2, both speeds, the first seeds of the same
+5. :func:`~railjax.studies.paper.stability.stability_section`: the non-linear critical speed of
+   the reference (and identified) car by brute force on ideal track (``report["stability"]``);
+6. optionally :func:`sensitivity_study`: QN2, both speeds, the first seeds of the same
    realisations, one :class:`Variant` (one change) at a time, against the reference on those
    seeds;
 
@@ -67,6 +69,7 @@ from railjax.studies.paper.scenario import (
     speed_key,
 )
 from railjax.studies.paper.sensitivity import sensitivity_study
+from railjax.studies.paper.stability import stability_section
 from railjax.studies.paper.validation import by_run, validation_report, validation_sweep
 from railjax.studies.sweep_assessment import SweepAssessment, assess_sweep
 
@@ -320,6 +323,8 @@ def run_study(cfg: StudyConfig, out_dir: str | os.PathLike = "report") -> dict:
             report["validation"] = validation_report(
                 cfg, report, result, id_result, id_modes, id_crit
             )
+    with clock.step("stability_s"):
+        report["stability"] = stability_section(cfg)
     prof_result = None
     if cfg.profile is not None:
         with clock.step("profile_s"):
