@@ -224,3 +224,15 @@ def test_tune_takes_the_stability_term_with_a_passing_gradient_check(capsys):
     decay = [h["stability_decay"] for h in doc["history"]]
     assert len(decay) == 2 and all(0.0 < d < 0.2 for d in decay)
     assert missing_units(doc) == []
+
+
+def test_en14363_view_finds_the_speed_where_the_instability_rms_exceeds_its_limit(params):
+    from railjax.studies.stability_track import en14363_stability
+
+    # QN2, 2 seeds x 300 m: measured 12.8 kN at 200 km/h (about half the 24.2 kN limit) and
+    # 24.4 kN at 260 km/h; on ideal track the car hunts from 241.6 km/h.
+    r = en14363_stability(params, [200.0, 260.0], n_seeds=2, length_m=300.0, progress=False)
+    assert r.limit_n == pytest.approx(24.2e3, rel=0.01)
+    assert 0.4 < r.instability_rms_n[0] / r.limit_n < 0.65
+    assert r.unstable_from_kmh == 260.0 and r.n_diverged.tolist() == [0, 0]
+    assert r.to_dict()["unstable_from_kmh"] == 260.0

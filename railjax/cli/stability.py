@@ -11,6 +11,9 @@ decay test) and ``members``, one record per run (``speed_kmh``, ``disturbance_mm
 ``ramp`` (:func:`railjax.studies.stability_paths.speed_ramp` from the highest to the lowest speed:
 ``estimate_kmh`` at the rate and at half of it, ``rate_bias_kmh``, ``extrapolated_kmh``) and
 ``--continuation`` adds ``continuation`` (``collapse_kmh``: the lowest speed the orbit held).
+``--en14363`` adds ``en14363`` (:func:`railjax.studies.stability_track.en14363_stability` at the
+same speeds on ``--quality`` track: ``instability_rms_kn`` per speed, ``instability_limit_kn``,
+``unstable_from_kmh``).
 ``--plot DIR`` writes ``bifurcation.png``, ``hunting.png`` (time histories below and at the
 onset) and, with ``--ramp``, ``ramp.png``.
 """
@@ -111,6 +114,28 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="also lower the speed over the speeds given, each run starting from "
                    "the last one's end, from the flange at the highest (JSON: "
                    "continuation)")  # fmt: skip
+    p.add_argument("--en14363", action="store_true",
+                   help="also EN 14363's view on irregular track at the same speeds: the "
+                   "instability rms (sum Y at f0 +- 2 Hz, 100 m windows) against half the "
+                   "Prud'homme limit (JSON: en14363)")  # fmt: skip
+    p.add_argument(
+        "--quality",
+        choices=("QN1", "QN2"),
+        default="QN2",
+        help="track quality of --en14363 (200 km/h class; default: %(default)s)",
+    )
+    p.add_argument(
+        "--seeds",
+        type=int,
+        default=4,
+        help="track realisations per speed of --en14363 (default: %(default)s)",
+    )
+    p.add_argument(
+        "--length-m",
+        type=float,
+        default=500.0,
+        help="evaluated length per run of --en14363 [m] (default: %(default)g)",
+    )
     add_vehicle_arguments(p)
     p.add_argument(
         "--plot", type=Path, default=None, metavar="DIR",
@@ -143,6 +168,12 @@ def _print_text(doc: dict) -> None:
         est = ", ".join("none" if e is None else f"{e:.1f} km/h" for e in r["estimate_kmh"])
         rates = " and ".join(f"{a:g}" for a in r["rates_kmh_s"])
         print(f"speed ramp at {rates} km/h per s: hunting dies at {est}")
+    if "en14363" in doc:
+        e = doc["en14363"]
+        v = e["unstable_from_kmh"]
+        where = "at none of the speeds" if v is None else f"from {v:.1f} km/h"
+        print(f"EN 14363 on {e['quality']} ({e['n_seeds']} seeds x {e['length_m']:g} m): "
+              f"instability rms above {e['instability_limit_kn']:.1f} kN {where}")  # fmt: skip
     if "continuation" in doc:
         c = doc["continuation"]["collapse_kmh"]
         held = "never held" if c is None else f"held down to {c:.1f} km/h"
@@ -235,6 +266,14 @@ def run(args) -> int:
             ramp = speed_ramp(params, float(max(v)), float(min(v)),
                               rate_kmh_s=args.ramp_rate_kmh_s, options=options)  # fmt: skip
             doc["ramp"] = ramp.to_dict()
+        if args.en14363:
+            from railjax.studies.stability_track import en14363_stability
+
+            doc["en14363"] = en14363_stability(
+                params, args.speed_kmh, quality=args.quality, n_seeds=args.seeds,
+                length_m=args.length_m, options=options,
+                progress=False if args.no_progress else True,
+            ).to_dict()  # fmt: skip
         if args.continuation:
             from railjax.studies.stability_paths import continuation
 
