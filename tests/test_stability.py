@@ -236,3 +236,24 @@ def test_en14363_view_finds_the_speed_where_the_instability_rms_exceeds_its_limi
     assert 0.4 < r.instability_rms_n[0] / r.limit_n < 0.65
     assert r.unstable_from_kmh == 260.0 and r.n_diverged.tolist() == [0, 0]
     assert r.to_dict()["unstable_from_kmh"] == 260.0
+
+
+def test_map_over_friction_is_each_cars_own_study_in_one_program(low_friction, params, tmp_path,
+                                                                 capsys):  # fmt: skip
+    from railjax.cli import main
+
+    # Both sets through one program, on the low-friction car's grid: the mu = 0.15 set is that
+    # car's study to the bit (the same plan: the step of 232 km/h is the same for both).
+    _, res = low_friction
+    argv = ["stability", "--speed-kmh", "232,248", "--amplitudes-mm", "0.5,6", "--vary",
+            "mu=0.15,0.35", "--no-refine", "--json", "--plot", str(tmp_path)]  # fmt: skip
+    assert main(argv) == 0
+    doc = json.loads(capsys.readouterr().out)
+    low, ref = doc["sets"]["mu"]["0.15"], doc["sets"]["mu"]["0.35"]
+    assert low["nonlinear_critical_speed_kmh"] == res.nonlinear_critical_speed_kmh == 232.0
+    assert low["bifurcation"] == "subcritical"
+    assert low["critical_speed_kmh"] == pytest.approx(res.linear.speed_kmh, abs=0.1)
+    # mu = 0.35 is the reference car: sustained motion at 248 only (brute force: 241.6).
+    assert ref["nonlinear_critical_speed_kmh"] == 248.0
+    assert missing_units(doc) == []
+    assert (tmp_path / "stability_map.png").stat().st_size > 10_000

@@ -15,7 +15,12 @@ decay test) and ``members``, one record per run (``speed_kmh``, ``disturbance_mm
 same speeds on ``--quality`` track: ``instability_rms_kn`` per speed, ``instability_limit_kn``,
 ``unstable_from_kmh``).
 ``--plot DIR`` writes ``bifurcation.png``, ``hunting.png`` (time histories below and at the
-onset) and, with ``--ramp``, ``ramp.png``.
+onset) and, with ``--ramp``, ``ramp.png``. With ``--vary NAME=LO:HI:N`` (repeatable) the brute
+force runs for every set of the grid in one compiled program
+(:func:`railjax.studies.stability.stability_map`); ``--json`` is then the linear critical-speed
+map of ``railjax modes --vary`` (same creep law) whose records also hold
+``nonlinear_critical_speed_kmh``, ``onset_bracket_kmh`` and ``bifurcation``, and ``--plot DIR``
+writes ``stability_map.png``.
 """
 
 from __future__ import annotations
@@ -28,10 +33,12 @@ from railjax.cli.common import (
     CliError,
     add_memory_argument,
     add_report_arguments,
+    add_vary_argument,
     add_vehicle_arguments,
     check_output_dir,
     print_json,
     save_figure,
+    vary_grid,
     vehicle_params,
 )
 
@@ -137,6 +144,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="evaluated length per run of --en14363 [m] (default: %(default)g)",
     )
     add_vehicle_arguments(p)
+    add_vary_argument(p)
     p.add_argument(
         "--plot", type=Path, default=None, metavar="DIR",
         help="write bifurcation.png and hunting.png into DIR (default: none)",
@@ -233,6 +241,55 @@ def _write_ramp(path: Path, ramp, result) -> None:
     save_figure(fig, path)
 
 
+def _run_vary(args, params, options, amplitudes_m) -> int:
+    """``railjax stability --vary ...``: the non-linear and linear critical speed of every set."""
+    import numpy as np
+
+    from railjax.common.errors import ConfigError, ParameterError
+    from railjax.studies import stability as st
+
+    grid = vary_grid(args)
+    if args.ramp or args.continuation or args.en14363:
+        raise CliError("--vary maps the brute force only: drop --ramp, --continuation, --en14363")
+    if args.plot is not None and len(grid) > 2:
+        raise CliError(f"--plot draws one or two --vary parameters, got {len(grid)}")
+    try:
+        smap = st.stability_map(
+            params, grid, args.speed_kmh, amplitudes_m, duration_s=args.duration_s,
+            options=options, refine=not args.no_refine,
+            progress=False if args.no_progress else True,
+        )  # fmt: skip
+    except (ConfigError, ParameterError) as exc:
+        raise CliError(str(exc)) from None
+    if args.plot is not None:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        from railjax.io.stability_plots import plot_stability_map
+
+        args.plot.mkdir(parents=True, exist_ok=True)
+        axes = plot_stability_map(smap)
+        fig = (axes[0] if hasattr(axes, "__len__") else axes).figure
+        save_figure(fig, args.plot / "stability_map.png")
+    if args.json:
+        from railjax.io.json_units import with_units
+
+        print_json(with_units(smap.to_dict()))
+        return 0
+    design = smap.design
+    print(f"critical speeds of {design.n_sets} parameter set(s) [km/h]: non-linear (brute force, "
+          f"ideal track), linear ({options.creep_law}), kind")  # fmt: skip
+    for k in range(design.n_sets):
+        idx = np.unravel_index(k, design.shape)
+        vals = ", ".join(f"{n}={v:g}" for n, v in design.set_values(k).items())
+        v_nl = smap.nonlinear_critical_speed_kmh[idx]
+        v_lin = st.linear_at(smap.linear, k).speed_kmh
+        nl = "none" if not math.isfinite(v_nl) else f"{v_nl:.1f}"
+        ln = "none" if not math.isfinite(v_lin) else f"{v_lin:.1f}"
+        print(f"  {vals}: {nl}, {ln}, {smap.bifurcation[idx] or '-'}")
+    return 0
+
+
 def run(args) -> int:
     """Execute ``railjax stability``; returns the exit status."""
     from railjax.common.errors import ConfigError, ParameterError
@@ -249,6 +306,8 @@ def run(args) -> int:
     if bad:
         raise CliError(f"--amplitudes-mm {bad[0]:g} is outside (0, {top_mm:g}] mm: a disturbance "
                        "reaches the flange at the half clearance")  # fmt: skip
+    if args.vary:
+        return _run_vary(args, params, options, amplitudes_m)
     try:
         result = st.stability(
             params, args.speed_kmh, amplitudes_m, duration_s=args.duration_s, options=options,

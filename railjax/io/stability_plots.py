@@ -113,3 +113,40 @@ def plot_ramp(ramp, *, nonlinear_critical_kmh: float | None = None, ax=None):
     ax.grid(alpha=0.3)
     ax.legend(fontsize="small")
     return ax
+
+
+def plot_stability_map(smap, axes=None):
+    """The non-linear critical speed beside the linear one over a ``vary`` grid of 1 or 2 names.
+
+    One parameter: both against it on one axes. Two: two heat maps (non-linear, linear) over
+    the grid, each with its own colour scale and contours.
+    ``smap``: a :class:`railjax.studies.stability.StabilityMap`.
+    """
+    import matplotlib.pyplot as plt
+
+    from railjax.io.study_plots import plot_metric_map
+    from railjax.model.names import DESIGN_UNITS
+
+    design = smap.design
+    names = design.dims
+    nl = np.asarray(smap.nonlinear_critical_speed_kmh, float)
+    lin = np.where(smap.linear.found, smap.linear.speed_kmh, np.nan)
+    if len(names) == 1:
+        ax = axes if axes is not None else plt.subplots(figsize=(8, 5), layout="constrained")[1]
+        x = design.axes[names[0]]
+        ax.plot(x, nl, "o-", label="non-linear (brute force, ideal track)")
+        ax.plot(x, lin, "s--", label=f"linear ({smap.settings['creep_law']})")
+        ax.set_xlabel(f"{names[0]} [{DESIGN_UNITS[names[0]]}]")
+        ax.set_ylabel("critical speed [km/h]")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize="small")
+        return ax
+    if axes is None:
+        _, axes = plt.subplots(1, 2, figsize=(12, 5), layout="constrained")
+    x, y = design.axes[names[0]], design.axes[names[1]]
+    units = (DESIGN_UNITS[names[0]], DESIGN_UNITS[names[1]])
+    for ax, z, what in ((axes[0], nl, "non-linear"), (axes[1], lin, "linear")):
+        plot_metric_map(x, y, z, names=tuple(names), units=units,
+                        label=f"{what} critical speed [km/h]", ax=ax)  # fmt: skip
+        ax.set_title(f"{what} critical speed", fontsize="medium")
+    return axes

@@ -55,13 +55,17 @@ def cell_edges(values) -> tuple[np.ndarray, bool]:
 
 def _grid_axes(ax, x, y) -> tuple[np.ndarray, np.ndarray]:
     """Cell edges for ``pcolormesh(shading="flat")``; log scales as :func:`cell_edges` says."""
-    from matplotlib.ticker import NullFormatter, StrMethodFormatter
+    from matplotlib.ticker import FixedLocator, NullFormatter, NullLocator, StrMethodFormatter
 
     (xe, x_log), (ye, y_log) = cell_edges(x), cell_edges(y)
-    for axis, log in ((ax.xaxis, x_log), (ax.yaxis, y_log)):
+    for axis, log, values in ((ax.xaxis, x_log, x), (ax.yaxis, y_log, y)):
         if log:
             (ax.set_xscale if axis is ax.xaxis else ax.set_yscale)("log")
+            # Ticks at the grid's own values: a log axis within one decade has no decade tick
+            # (15e3-60e3 showed no label at all).
+            axis.set_major_locator(FixedLocator(np.asarray(values, float)))
             axis.set_major_formatter(StrMethodFormatter("{x:g}"))
+            axis.set_minor_locator(NullLocator())
             axis.set_minor_formatter(NullFormatter())
     return xe, ye
 

@@ -41,11 +41,15 @@ from railjax.model.dynamics import prepare
 from railjax.model.options import ModelOptions, check_options
 from railjax.model.params import VehicleParams, validate_params
 from railjax.model.track import Track
+from railjax.model.vary import stack_sets
 from railjax.solve.integrate import integrate
 from railjax.solve.plan import RunConfig, RunPlan, make_plan
 from railjax.solve.simulate import SimulationResult, shard_batch, simulate
 
 __all__ = [
+    "StabilityMap",
+    "stability_map",
+    "linear_at",
     "decay_measure",
     "decay_plan",
     "DEFAULT_AMPLITUDES_M",
@@ -91,15 +95,18 @@ def ideal_track(distance_m: float) -> Track:
 
 
 @functools.partial(jax.jit, static_argnames=("plan", "n_window"))
-def _members_jit(plan: RunPlan, n_window: int, model, track, speeds_kmh, amplitudes_m):
-    def member(speed_kmh, amplitude_m):
+def _members_jit(plan: RunPlan, n_window: int, models, track, set_index, speeds_kmh, amplitudes_m):
+    """Members ``(set, speed, amplitude)``; ``models`` has a leading parameter-set axis."""
+
+    def member(i, speed_kmh, amplitude_m):
+        model = jax.tree_util.tree_map(lambda x: x[i], models)
         metrics, series = integrate(plan, model, track, speed_kmh, disturbance_state(amplitude_m))
         dt = plan.save_spacing_m / kmh_to_ms(speed_kmh)
         out = lc.final_motion(series.u, n_window, dt)
         out["diverged"] = metrics.diverged
         return out
 
-    return jax.vmap(member)(speeds_kmh, amplitudes_m)
+    return jax.vmap(member)(set_index, speeds_kmh, amplitudes_m)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -244,42 +251,55 @@ def _plan(params, speeds_kmh, duration_s, options, integrator) -> tuple[RunPlan,
 
 
 class _Runner:
-    """Runs batches of ``(speed, amplitude)`` members in chunks of one compiled program."""
+    """Runs ``(set, speed, amplitude)`` members in chunks of one compiled program."""
 
-    def __init__(self, params, plan, n_window, n_members, bar):
-        self.model, self.plan, self.n_window, self.bar = prepare(params), plan, n_window, bar
+    def __init__(self, sets, plan, n_window, n_members, bar, floor_m, settle_tol):
+        self.models = jax.vmap(prepare)(stack_sets(list(sets)))
+        self.plan, self.n_window, self.bar = plan, n_window, bar
+        self.floor_m, self.settle_tol = floor_m, settle_tol
         n_dev = jax.local_device_count()
         self.chunk = -(-min(n_members, MAX_CHUNK) // n_dev) * n_dev
         self.track = ideal_track(plan.track_length_m)
-        self.half_clear = 0.5 * float(params.track.clearance)
+        self.half_clear = np.array([0.5 * float(p.track.clearance) for p in sets])
 
-    def run(self, speeds_kmh, amplitudes_m, floor_m, settle_tol) -> Batch:
-        v, a = (x.ravel() for x in np.meshgrid(speeds_kmh, amplitudes_m, indexing="ij"))
+    def run(self, speeds_kmh, amplitudes_m) -> list[Batch]:
+        """One :class:`Batch` per set; ``speeds_kmh`` is ``(n_speed,)`` or ``(n_sets, n_speed)``."""
+        n_sets = self.half_clear.size
+        speeds = np.broadcast_to(np.asarray(speeds_kmh, float), (n_sets, np.shape(speeds_kmh)[-1]))
+        shape = (n_sets, speeds.shape[1], amplitudes_m.size)
+        axes = (np.arange(n_sets)[:, None, None], speeds[:, :, None], amplitudes_m[None, None, :])
+        i, v, a = (np.broadcast_to(x, shape).ravel() for x in axes)
         n = v.size
         pad = -n % self.chunk
-        v, a = (
-            np.concatenate([v, np.repeat(v[-1:], pad)]),
-            np.concatenate([a, np.repeat(a[-1:], pad)]),
-        )
+        # Padded with copies of the last member: every call has the chunk's shape (one program).
+        i, v, a = (np.concatenate([x, np.repeat(x[-1:], pad)]) for x in (i, v, a))
         parts = []
         for s in range(0, v.size, self.chunk):
-            args = shard_batch(
-                (jnp.asarray(v[s : s + self.chunk]), jnp.asarray(a[s : s + self.chunk])), self.chunk
-            )
-            out = _members_jit(self.plan, self.n_window, self.model, self.track, *args)
+            part = (jnp.asarray(i[s : s + self.chunk]), jnp.asarray(v[s : s + self.chunk]),
+                    jnp.asarray(a[s : s + self.chunk]))  # fmt: skip
+            out = _members_jit(self.plan, self.n_window, self.models, self.track,
+                               *shard_batch(part, self.chunk))  # fmt: skip
             parts.append(jax.tree_util.tree_map(np.asarray, out))
             self.bar.update(1)
-        out = {k: np.concatenate([p[k] for p in parts])[:n] for k in parts[0]}
-        shape = (speeds_kmh.size, amplitudes_m.size)
-        outcome = lc.classify(out["amplitude_m"], out["previous_m"], out["diverged"],
-                              self.half_clear, floor_m=floor_m, settle_tol=settle_tol)  # fmt: skip
-        return Batch(
-            speeds_kmh=np.asarray(speeds_kmh, dtype=float),
-            outcome=outcome.reshape(shape),
-            amplitude_m=out["amplitude_m"].reshape(shape),
-            growth_rate=out["growth_per_s"].reshape(shape),
-            frequency_hz=out["frequency_hz"].reshape(shape),
-        )
+        out = {k: np.concatenate([p[k] for p in parts])[:n].reshape(shape) for k in parts[0]}
+        half = np.broadcast_to(self.half_clear[:, None, None], shape)
+        outcome = lc.classify(out["amplitude_m"], out["previous_m"], out["diverged"], half,
+                              floor_m=self.floor_m, settle_tol=self.settle_tol)  # fmt: skip
+        return [
+            Batch(
+                speeds_kmh=speeds[k].copy(),
+                outcome=outcome[k],
+                amplitude_m=out["amplitude_m"][k],
+                growth_rate=out["growth_per_s"][k],
+                frequency_hz=out["frequency_hz"][k],
+            )  # fmt: skip
+            for k in range(n_sets)
+        ]
+
+
+def _inner(lo: float, hi: float, n: int) -> np.ndarray:
+    """``n`` speeds strictly between ``lo`` and ``hi`` [km/h], evenly spaced."""
+    return np.linspace(lo, hi, n + 2)[1:-1]
 
 
 def _onset(batches: list[Batch]) -> tuple[float, float]:
@@ -396,14 +416,13 @@ def stability(
     total = n_calls_each * (1 + refine)
     desc = f"stability, {n_members} runs of {duration_s:g} s" + (" + refinement" * refine)
     with progress_bar(progress, total=total, unit="call", desc=desc) as bar:
-        runner = _Runner(params, plan, n_window, n_members, bar)
-        grid = runner.run(v, a, floor_m, settle_tol)
+        runner = _Runner([params], plan, n_window, n_members, bar, floor_m, settle_tol)
+        (grid,) = runner.run(v, a)
         batches = [grid]
         lo, hi = _onset(batches)
         refinement = None
         if refine and math.isfinite(lo):
-            inner = np.linspace(lo, hi, v.size + 2)[1:-1]
-            refinement = runner.run(inner, a, floor_m, settle_tol)
+            (refinement,) = runner.run(_inner(lo, hi, v.size), a)
             batches.append(refinement)
             lo, hi = _onset(batches)
     linear = find_critical_speed(params, options=options)
@@ -424,7 +443,7 @@ def stability(
         "flange": options.flange,
         "integrator": integrator,
         "contact_geometry": "linear" if params.wheel_rail is None else "table",
-        "half_clearance_m": runner.half_clear,
+        "half_clearance_m": float(runner.half_clear[0]),
     }
     return StabilityResult(
         amplitudes_m=a,
@@ -497,3 +516,142 @@ def decay_measure(model, plan: RunPlan, speed_kmh) -> jax.Array:
     _, series = integrate(plan, model, track, speed_kmh, disturbance_state(half))
     n_window = max(1, int(WINDOW_FRACTION * plan.n_saves))
     return jnp.sqrt(jnp.mean(series.u[-n_window:] ** 2)) / half
+
+
+@dataclasses.dataclass(frozen=True)
+class StabilityMap:
+    """Result of :func:`stability_map`: the non-linear critical speed of every parameter set.
+
+    Attributes:
+        linear: the linear critical speeds of the same sets, same creep law
+            (:class:`railjax.analysis.critical_speed.CriticalSpeedMap`; its ``design``).
+        nonlinear_critical_speed_kmh: ``design.shape`` lowest speed with sustained motion [km/h]
+            (NaN: every run decayed).
+        onset_low_kmh: ``design.shape`` highest all-decayed speed below it [km/h] (NaN: none).
+        bifurcation: ``design.shape`` ``"subcritical"``, ``"supercritical"`` or ``None``.
+        settings: the runs (durations, windows, decay test, speeds, disturbances).
+    """
+
+    linear: object
+    nonlinear_critical_speed_kmh: np.ndarray
+    onset_low_kmh: np.ndarray
+    bifurcation: np.ndarray
+    settings: dict
+
+    @property
+    def design(self):
+        """The parameter design (:class:`railjax.model.vary.ParameterDesign`)."""
+        return self.linear.design
+
+    def to_dict(self) -> dict:
+        """JSON-ready: the linear map's sets, each with its non-linear record."""
+        extra = []
+        for i in range(self.design.n_sets):
+            idx = np.unravel_index(i, self.design.shape)
+            extra.append({
+                "nonlinear_critical_speed_kmh": _or_none(self.nonlinear_critical_speed_kmh[idx]),
+                "onset_bracket_kmh": [_or_none(self.onset_low_kmh[idx]),
+                                      _or_none(self.nonlinear_critical_speed_kmh[idx])],
+                "bifurcation": self.bifurcation[idx],
+            })  # fmt: skip
+        doc = self.linear.to_dict(extra)
+        doc["runs"] = {k: v for k, v in self.settings.items() if k != "settle_tol"}
+        return doc
+
+
+def stability_map(
+    params: VehicleParams,
+    vary,
+    speeds_kmh,
+    amplitudes_m=DEFAULT_AMPLITUDES_M,
+    *,
+    duration_s: float = DEFAULT_DURATION_S,
+    options: ModelOptions = ModelOptions(),
+    refine: bool = True,
+    floor_m: float = FLOOR_M,
+    settle_tol: float = SETTLE_TOL,
+    progress: bool | None = None,
+) -> StabilityMap:
+    """:func:`stability` for every parameter set of ``vary``, all sets in one compiled program.
+
+    Members are ``set x speed x disturbance``; the refinement batch (of the same size, hence the
+    same program) splits each set's own interval below its first sustained motion. Beside it, the
+    linear critical speed of every set (:func:`railjax.analysis.critical_speed.critical_speed_map`,
+    same creep law).
+
+    Args:
+        params: the car whose values ``vary`` replaces.
+        vary: a grid ``{name: values}`` or a list of ``{name: value}`` sets, SI
+            (:func:`railjax.model.vary.parameter_design`).
+        speeds_kmh: speeds of the grid [km/h], the same for every set.
+        amplitudes_m: lateral disturbances [m] (:func:`stability`).
+        duration_s: run length at the highest speed [s].
+        options: model choices; the linear map uses the same.
+        refine: run the refinement batch.
+        floor_m: final amplitude under which a run has decayed [m].
+        settle_tol: relative change between the two final windows that counts as settled [1].
+        progress: a bar over the compiled calls (``None``: on a terminal).
+    """
+    from railjax.analysis.critical_speed import check_modes_grid, critical_speed_map
+    from railjax.model.vary import parameter_design, parameter_sets
+    from railjax.solve.plan import plan_for_sets
+
+    require_float64()
+    validate_params(params)
+    check_options(options)
+    progress = check_progress(progress)
+    check_modes_grid(vary)
+    sets = parameter_sets(params, parameter_design(vary))
+    v = np.unique(check_speeds_kmh(speeds_kmh))
+    half = min(0.5 * float(p.track.clearance) for p in sets)
+    a = _check_amplitudes(amplitudes_m, half)
+    duration_s = check_number(duration_s, "duration_s", unit="s", positive=True)
+    floor_m = check_number(floor_m, "floor_m", unit="m", positive=True)
+    settle_tol = check_number(settle_tol, "settle_tol", positive=True)
+    refine = bool(refine) and v.size >= 2
+    _, n_window = _plan(params, v, duration_s, options, "rk4")  # the same checks as stability()
+    config = RunConfig(length_m=duration_s * kmh_to_ms(float(v.max())), lead_in_m=0.0,
+                       save_spacing_m=SAVE_SPACING_M, options=options)  # fmt: skip
+    plan = plan_for_sets(config, sets, v)  # stable for every set
+    n_window = int(WINDOW_FRACTION * plan.n_saves)
+    n_members = len(sets) * v.size * a.size
+    resources.check_run(plan, what="stability map", n_members=n_members * (1 + refine),
+                        chunk=min(n_members, MAX_CHUNK), given_track_nodes=2, keep_series=False,
+                        n_sets=len(sets))  # fmt: skip
+    calls = -(-n_members // min(n_members, MAX_CHUNK)) * (1 + refine)
+    desc = f"stability map, {len(sets)} sets x {v.size * a.size} runs"
+    with progress_bar(progress, total=calls, unit="call", desc=desc) as bar:
+        runner = _Runner(sets, plan, n_window, n_members, bar, floor_m, settle_tol)
+        grids = runner.run(v, a)
+        onsets = [_onset([g]) for g in grids]
+        refined = [None] * len(sets)
+        if refine:
+            # A set without a bracket re-runs its grid's first speeds; those runs are not used.
+            inner = np.stack([_inner(lo, hi, v.size) if math.isfinite(lo) else v
+                              for lo, hi in onsets])  # fmt: skip
+            refined = runner.run(inner, a)
+    linear = critical_speed_map(params, vary, options=options)
+    shape = linear.design.shape
+    v_nl, lo_nl, kinds = np.full(len(sets), np.nan), np.full(len(sets), np.nan), []
+    for k, (g, r) in enumerate(zip(grids, refined, strict=True)):
+        batches = [g] + ([r] if r is not None and math.isfinite(onsets[k][0]) else [])
+        lo, hi = _onset(batches)
+        lin = linear_at(linear, k)
+        v_nl[k], lo_nl[k] = hi, lo
+        kinds.append(_bifurcation(batches, a, hi, lo, lin))
+    settings = {"duration_s": duration_s, "distance_m": plan.distance_m,
+                "window_m": n_window * plan.save_spacing_m, "step_m": plan.step_m,
+                "speeds_kmh": v.tolist(), "disturbances_mm": [_mm(x) for x in a],
+                "creep_law": options.creep_law, "flange": options.flange,
+                "settle_tol": settle_tol, "floor_mm": floor_m * 1e3}  # fmt: skip
+    return StabilityMap(linear, v_nl.reshape(shape), lo_nl.reshape(shape),
+                        np.array(kinds, dtype=object).reshape(shape), settings)  # fmt: skip
+
+
+def linear_at(linear, k: int) -> CriticalSpeed:
+    """Set ``k`` (row-major) of a critical-speed map as a :class:`CriticalSpeed`."""
+    idx = np.unravel_index(k, linear.design.shape)
+    return CriticalSpeed(float(linear.speed_kmh[idx]), bool(linear.found[idx]),
+                         bool(linear.unstable_at_v_min[idx]), linear.v_min_kmh, linear.v_max_kmh,
+                         str(linear.mode[idx]), float(linear.frequency_hz[idx]),
+                         float(linear.margin[idx]))  # fmt: skip
