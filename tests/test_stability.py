@@ -257,3 +257,27 @@ def test_map_over_friction_is_each_cars_own_study_in_one_program(low_friction, p
     assert ref["nonlinear_critical_speed_kmh"] == 248.0
     assert missing_units(doc) == []
     assert (tmp_path / "stability_map.png").stat().st_size > 10_000
+
+
+def test_ctrl_c_during_the_runs_ends_with_130_and_no_figure(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    # As for the other commands (tests/test_interrupts.py): the signal layer of railjax.cli.
+    argv = [sys.executable, "-m", "railjax", "stability", "--speed-kmh", "200:280:9",
+            "--duration-s", "20", "--plot", str(tmp_path / "figs")]  # fmt: skip
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "RAILJAX_NO_CACHE": "1"})  # fmt: skip
+    deadline = time.monotonic() + 60
+    line = ""
+    while "stability" not in line and time.monotonic() < deadline:
+        line = proc.stderr.readline()  # the progress line: the runs have started
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "railjax: interrupted (SIGINT)" in err and out == ""
+    assert not (tmp_path / "figs" / "bifurcation.png").exists()
