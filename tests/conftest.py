@@ -38,7 +38,14 @@ SPREAD = {
 
 
 # Independent runs inside a grouped file, spread one by one too (each a command of seconds).
-SPREAD_TESTS = {"test_the_quick_command_lines_in_the_docs_run_as_printed"}
+SPREAD_TESTS = {
+    "test_the_quick_command_lines_in_the_docs_run_as_printed",
+    # test_stability.py's runs with programs of their own (the rest shares its fixtures').
+    "test_tune_takes_the_stability_term_with_a_passing_gradient_check",
+    "test_en14363_view_finds_the_speed_where_the_instability_rms_exceeds_its_limit",
+    "test_ctrl_c_during_the_runs_ends_with_130_and_no_figure",
+    "test_a_cycle_that_grows_from_zero_is_supercritical",
+}
 
 
 # Independent runs that repeat a file's problem at the same sizes: run on that file's worker after

@@ -573,17 +573,17 @@ def test_run_paper_study_takes_a_config_or_its_settings(tmp_path):
     assert not (tmp_path / "r").exists()
 
 
-def test_stability_section_reports_both_cars(study):
+def test_stability_section_reports_the_reference_car(study):
     out, report = study
     sec = report["stability"]
-    assert list(sec["cars"]) == ["dumitriu2016", "dumitriu2016-identified"]
-    # Small size: 240 and 300 km/h, then the refinement between them; the linear critical
-    # speeds with Polach are 233.7 and 266.6 km/h.
-    for car, v_lin in zip(sec["cars"].values(), (233.7, 266.6), strict=True):
-        assert 240.0 < car["nonlinear_critical_speed_kmh"] <= 300.0
-        assert car["linear_critical_speed_kmh"] == pytest.approx(v_lin, abs=0.5)
-        assert car["bifurcation"] in ("subcritical", "supercritical")
-        assert car["cycle"]["reaches_flange"] in (True, False)
+    # Small size: the reference car alone at 240 and 300 km/h, no refinement (the full size
+    # adds the identified car and refines).
+    assert list(sec["cars"]) == ["dumitriu2016"] and sec["refined"] is False
+    car = sec["cars"]["dumitriu2016"]
+    assert car["nonlinear_critical_speed_kmh"] == 300.0
+    assert car["onset_bracket_kmh"] == [240.0, 300.0]
+    assert car["linear_critical_speed_kmh"] == pytest.approx(233.7, abs=0.5)
+    assert car["cycle"]["reaches_flange"] is True
     md = (out / "report.md").read_text()
     assert "## Running stability (non-linear critical speed)" in md
-    assert "| dumitriu2016-identified |" in md
+    assert "| dumitriu2016 | 300.0 | 240.0-300.0 | 233.7 |" in md

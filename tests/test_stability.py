@@ -281,3 +281,29 @@ def test_ctrl_c_during_the_runs_ends_with_130_and_no_figure(tmp_path):
     assert proc.returncode == 130, err
     assert "railjax: interrupted (SIGINT)" in err and out == ""
     assert not (tmp_path / "figs" / "bifurcation.png").exists()
+
+
+def test_api_guide_stability_example_runs_at_reduced_size(low_friction):
+    # docs/api.md's example as printed, at this module's sizes (its programs, compiled already).
+    import re
+    from pathlib import Path
+
+    api = (Path(__file__).resolve().parents[1] / "docs" / "api.md").read_text()
+    (code,) = [b for b in re.findall(r"```python\n(.*?)```", api, re.S)
+               if "railjax.stability(" in b]  # fmt: skip
+    sizes = {"railjax.configure()\n": "",  # the suite's configuration stands
+             "np.linspace(180.0, 280.0, 21), [1e-3, 3e-3, 6e-3]": "[232.0, 248.0], [5e-4, 6e-3]",
+             "speed_ramp(car, 280.0, 200.0,": "speed_ramp(car, 245.0, 215.0,",
+             "np.arange(250.0, 225.0, -2.0)": "np.arange(246.0, 226.0, -2.0)"}  # fmt: skip
+    for printed, reduced in sizes.items():
+        assert code.count(printed) == 1, printed
+        code = code.replace(printed, reduced)
+    namespace: dict = {}
+    exec(compile(code, "docs/api.md", "exec"), namespace)  # noqa: S102
+    res, ramp, cont = namespace["res"], namespace["ramp"], namespace["cont"]
+    # The reference car: 232 decays, 248 hunts; the refinement finds the onset between.
+    assert 232.0 < res.nonlinear_critical_speed_kmh < 248.0
+    assert res.linear.speed_kmh == pytest.approx(233.7, abs=0.1)
+    assert res.cycle()["reaches_flange"]
+    assert np.all(np.isfinite(ramp.estimate_kmh)) and np.isfinite(ramp.extrapolated_kmh)
+    assert cont.collapse_kmh.tolist() == [242.0, 232.0]

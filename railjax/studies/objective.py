@@ -64,7 +64,7 @@ class Objective:
         flange_scale_m: width of the flange penalty's softplus [m].
         diverged_penalty: value of a diverged member [m/s^2].
         stability_kmh: speed [km/h] of the non-linear stability term
-            (:func:`railjax.studies.stability.decay_measure`: how a flange-reaching disturbance
+            (:func:`railjax.studies.stability_term.decay_measure`: how a flange-reaching disturbance
             decays on ideal track, about 0.75 on a hunting orbit, 0 when it dies out); ``None``:
             no such term.
         stability_weight: its weight [m/s^2].
@@ -191,9 +191,9 @@ class Objective:
                 raise ConfigError(
                     "the stability term needs its run: build the objective through "
                     "railjax.tuning_problem (or set stability_plan, "
-                    "railjax.studies.stability.decay_plan)"
+                    "railjax.studies.stability_term.decay_plan)"
                 )
-            from railjax.studies.stability import decay_measure
+            from railjax.studies.stability_term import decay_measure
 
             d = decay_measure(model, self.stability_plan, self.stability_kmh)
             loss = loss + self.stability_weight * d

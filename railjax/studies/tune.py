@@ -46,7 +46,7 @@ plus two smooth penalties:
 and one term of the non-linear behaviour (off unless ``stability_kmh`` is given):
 
 * **stability_decay**: ``stability_weight * D`` with ``D`` =
-  :func:`railjax.studies.stability.decay_measure` at ``stability_kmh`` (e.g. 1.1 x vmax): one
+  :func:`railjax.studies.stability_term.decay_measure` at ``stability_kmh`` (e.g. 1.1 x vmax): one
   run on ideal track from the wheelsets and bogies displaced to the flange, ``D`` the rms of ``u``
   over its final quarter divided by the half clearance: about 0.75 on a hunting orbit, 0 once the
   motion dies out (docs/stability.md). It runs with the smooth flange hinge whatever the

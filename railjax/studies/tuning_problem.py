@@ -250,7 +250,7 @@ def tuning_problem(
         flange_weight: weight of the flange penalty [m/s^2] (0: off; see :class:`Objective`),
             unless ``objective`` is an :class:`Objective`.
         stability_kmh: speed [km/h] of the non-linear stability term (how a flange-reaching
-            disturbance decays on ideal track, :func:`railjax.studies.stability.decay_measure`;
+            disturbance decays on ideal track, :func:`railjax.studies.stability_term.decay_measure`;
             e.g. 1.1 x vmax), unless ``objective`` is an :class:`Objective`; ``None``: off.
         stability_weight: its weight [m/s^2].
         config: run of every member (default: 500 m evaluated, metrics only).
@@ -302,7 +302,7 @@ def tuning_problem(
     (plan,) = stable_plans(config, params, tunable.box, speeds)
     if objective.stability_kmh is not None and objective.stability_plan is None:
         from railjax.studies.member_objective import box_cars
-        from railjax.studies.stability import decay_plan
+        from railjax.studies.stability_term import decay_plan
 
         stab = decay_plan(config, box_cars(params, tunable.box), objective.stability_kmh,
                           objective.stability_duration_s)  # fmt: skip

@@ -26,7 +26,7 @@ AMPLITUDES_M = (1e-3, 3e-3, 6e-3)
 DURATION_S = 20.0
 """Run length at the highest speed [s]."""
 SMALL = {"speeds": (240.0, 300.0), "amplitudes": (1e-3, 6e-3), "duration_s": 5.0}
-"""The test size."""
+"""The test size: the reference car alone, two speeds, no refinement."""
 
 _KEEP = (
     "nonlinear_critical_speed_kmh",
@@ -45,20 +45,22 @@ def stability_section(cfg: StudyConfig) -> dict:
     amps = SMALL["amplitudes"] if cfg.small else AMPLITUDES_M
     duration = SMALL["duration_s"] if cfg.small else DURATION_S
     cars = {cfg.preset: cfg.params}
-    if cfg.identified is not None:
+    if cfg.identified is not None and not cfg.small:
         cars[cfg.identified] = cfg.identified_params
     out = {}
     runs = {}
     for name, car in cars.items():
         cfg.log(f"paper: running stability of {name} ({len(speeds)} speeds x {len(amps)} "
                 f"disturbances x {duration:g} s on ideal track)")  # fmt: skip
-        res = stability(car, speeds, amps, duration_s=duration, progress=False)
+        res = stability(car, speeds, amps, duration_s=duration, refine=not cfg.small,
+                        progress=False)  # fmt: skip
         doc = res.to_dict()
         out[name] = {k: doc[k] for k in _KEEP}
         # The decay test's text states its tolerance; the ratio itself is left out.
         runs = {k: r for k, r in doc["runs"].items() if k != "settle_tol"}
     return {
         "cars": out,
+        "refined": not cfg.small,
         "speeds_kmh": [float(v) for v in speeds],
         "disturbances_mm": [float(np.round(a * 1e3, 9)) for a in amps],
         "runs": runs,
@@ -77,8 +79,9 @@ def stability_markdown(report: dict) -> list[str]:
         f"Brute force on ideal track (docs/stability.md §2): {len(v)} speeds from {v[0]:g} to "
         f"{v[-1]:g} km/h x disturbances of {', '.join(f'{a:g}' for a in sec['disturbances_mm'])} "
         f"mm (wheelsets and bogies displaced laterally), {runs['duration_s']:g} s runs, "
-        f"{runs['creep_law']} creep law, then a refinement batch below the first sustained "
-        f"motion. {runs['decay_test'][0].upper()}{runs['decay_test'][1:]}. The linear critical "
+        f"{runs['creep_law']} creep law"
+        + (", then a refinement batch below the first sustained motion" if sec["refined"] else "")
+        + f". {runs['decay_test'][0].upper()}{runs['decay_test'][1:]}. The linear critical "
         "speed is the same creep law's at the centred state (Polach's one-sided slopes: "
         "docs/stability.md §4).\n",
         "| car | non-linear critical [km/h] | bracket [km/h] | linear critical [km/h] | kind | "
