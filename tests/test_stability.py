@@ -307,3 +307,34 @@ def test_api_guide_stability_example_runs_at_reduced_size(low_friction):
     assert res.cycle()["reaches_flange"]
     assert np.all(np.isfinite(ramp.estimate_kmh)) and np.isfinite(ramp.extrapolated_kmh)
     assert cont.collapse_kmh.tolist() == [242.0, 232.0]
+
+
+def test_ramp_reads_the_track_at_the_travelled_distance(params):
+    import jax
+
+    from railjax.model.track import sample_alignment
+    from railjax.solve.plan import RunConfig
+    from railjax.solve.simulate import simulate
+    from railjax.studies.stability_paths import (
+        BLOCK_S,
+        ENVELOPE_S,
+        speed_ramp,
+        travelled_m,
+    )
+
+    assert float(travelled_m(3.0, 60.0, 50.0, 5.0)) == 60.0 * 2 - 5.0 * 2**2 / 2 + 50.0 * 1
+    # A ramp whose speed hardly moves (1e-6 km/h) on a QN2-like track: its envelope is that of
+    # the run at constant speed, step for step (the same time step, start and track): the track
+    # is read where the run is. (That the distance is the ramp's is the formula above.)
+    track = sample_alignment(jax.random.key(3), 1.1e-3, length_m=200.0, dx_m=0.25)
+    ramp = speed_ramp(params, 200.0, 200.0 - 1e-6, track=track)
+    dt = ramp.settings["time_step_s"]
+    n_sub = max(1, round(BLOCK_S / dt))
+    n = ramp.time_s.size * n_sub
+    run = simulate(params, track, 200.0, RunConfig(length_m=n * 0.25, lead_in_m=0.0,
+                   save_spacing_m=0.25), initial_state=st.disturbance_state(6e-3))  # fmt: skip
+    peaks = np.abs(run.series.u[:n]).max(axis=1).reshape(-1, n_sub).max(axis=1)
+    width = max(1, round(ENVELOPE_S / (n_sub * dt)))
+    env = np.array([peaks[max(0, k - width + 1) : k + 1].max() for k in range(peaks.size)])
+    np.testing.assert_allclose(ramp.envelope_m[0], env, rtol=1e-6)
+    assert ramp.settings["track"] == "given"

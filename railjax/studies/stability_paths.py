@@ -1,22 +1,21 @@
 """The non-linear critical speed along a path in speed: a speed ramp, and continuation.
 
-Two recipes of docs/stability.md §2 beside the brute force of :mod:`railjax.studies.stability`,
-both on ideal track from the flange-reaching disturbance (:func:`disturbance_state` at the half
-clearance):
+Two recipes of docs/stability.md §3 beside the brute force of :mod:`railjax.studies.stability`,
+both from the flange-reaching disturbance (:func:`disturbance_state` at the half clearance):
 
 * :func:`speed_ramp`: one run with the speed falling linearly inside the integrator,
   ``V(t) = max(V_start - a t, V_end)``. The creepages use the current speed at every Runge-Kutta
-  stage (on ideal track the track input, read at the travelled distance, is zero whatever the
-  distance). The hunting dies where the orbit's envelope (the largest ``|u|`` over a sliding
-  :data:`ENVELOPE_S` window) falls below ``dead_amplitude_m`` for good; the speed then is the
-  estimate. The orbit lags behind a falling speed, so the estimate is biased low by the rate:
-  the ramp runs at ``a`` and at ``a / 2`` in one compiled call and reports both, their
-  difference (the bias of the slower ramp, to first order in the rate) and the estimate
-  extrapolated to rate zero.
-* :func:`continuation`: from the hunting orbit at the highest speed, the speed is lowered step by
-  step, each step starting from the previous step's last state, until the orbit collapses (the
-  decay test of :mod:`railjax.analysis.limit_cycle`). Sequential in speed (one ``lax.scan``),
-  batched over parameter sets (``vmap``): every set's path in one compiled call.
+  stage, and the track (ideal by default, or one given) is read at the travelled distance
+  ``x(t) = integral of V`` (:func:`travelled_m`). The hunting dies where the orbit's envelope
+  (the largest ``|u|`` over a sliding :data:`ENVELOPE_S` window) falls below
+  ``dead_amplitude_m`` for good; the speed then is the estimate. The orbit lags behind a
+  falling speed, so the estimate is biased low by the rate: the ramp runs at ``a`` and at
+  ``a / 2`` in one compiled call and reports both, their difference (the bias of the slower
+  ramp, to first order in the rate) and the estimate extrapolated to rate zero.
+* :func:`continuation` (ideal track): from the hunting orbit at the highest speed, the speed is
+  lowered step by step, each step starting from the previous step's last state, until the orbit
+  collapses (the decay test of :mod:`railjax.analysis.limit_cycle`). Sequential in speed (one
+  ``lax.scan``), batched over parameter sets (``vmap``): every set's path in one compiled call.
 """
 
 from __future__ import annotations
@@ -37,9 +36,11 @@ from railjax.common.units import check_speed_kmh, check_speeds_kmh, kmh_to_ms
 from railjax.model.dynamics import evaluate_model, prepare
 from railjax.model.options import ModelOptions, check_options
 from railjax.model.params import VehicleParams, validate_params
+from railjax.model.track import Track
 from railjax.model.vary import stack_sets
 from railjax.solve.integrate import DERAIL_MARGIN_M, integrate, rk4_step
-from railjax.solve.plan import RunConfig, plan_for_sets
+from railjax.solve.plan import RunConfig, RunPlan, check_track_covers, plan_for_sets
+from railjax.solve.simulate import check_one_track
 from railjax.solve.step import DEFAULT_STEP_M, default_step_m
 from railjax.studies.stability import (
     FLOOR_M,
@@ -50,7 +51,7 @@ from railjax.studies.stability import (
     ideal_track,
 )
 
-__all__ = ["ContinuationResult", "RampResult", "continuation", "speed_ramp"]
+__all__ = ["ContinuationResult", "RampResult", "continuation", "speed_ramp", "travelled_m"]
 
 ENVELOPE_S = 0.5
 """Sliding window of the ramp's envelope [s]: two periods of hunting at 4 Hz."""
@@ -115,17 +116,24 @@ def _or_none(x: float):
     return float(x) if math.isfinite(x) else None
 
 
+def travelled_m(t, v_start, v_end, rate):
+    """Distance [m] at time ``t`` [s] of the ramp ``V(t) = max(v_start - rate t, v_end)`` [m/s]."""
+    t_end = (v_start - v_end) / rate
+    tc = jnp.minimum(t, t_end)
+    return v_start * tc - 0.5 * rate * tc**2 + v_end * jnp.maximum(t - t_end, 0.0)
+
+
 @functools.partial(jax.jit, static_argnames=("options", "n_blocks", "n_sub"))
-def _ramp_jit(model, dt, v_start, v_end, rates, y0, *, options, n_blocks, n_sub):
-    track = ideal_track(1.0)
+def _ramp_jit(model, track, dt, v_start, v_end, rates, y0, *, options, n_blocks, n_sub):
     derail = 0.5 * model.params.track.clearance + DERAIL_MARGIN_M
 
     def ramp(rate):
-        def speed(t):
-            return jnp.maximum(v_start - rate * t, v_end)
-
         def rhs(t, y):
-            return _evaluate(model, track, speed(t), t, y, options=options)
+            v = jnp.maximum(v_start - rate * t, v_end)
+            # The model reads the track at speed x time: the time at which the current speed
+            # has covered the travelled distance puts every wheelset where the ramp has taken it.
+            return _evaluate(model, track, v, travelled_m(t, v_start, v_end, rate) / v, y,
+                             options=options)  # fmt: skip
 
         def step(carry, k):
             y, dead = carry
@@ -162,6 +170,7 @@ def speed_ramp(
     amplitude_m: float | None = None,
     options: ModelOptions = ModelOptions(),
     dead_amplitude_m: float = DEAD_AMPLITUDE_M,
+    track: Track | None = None,
 ) -> RampResult:
     """The speed at which hunting dies on a falling speed, at ``rate_kmh_s`` and at half of it.
 
@@ -173,6 +182,8 @@ def speed_ramp(
         amplitude_m: starting disturbance [m]; default: the half clearance (at the flange).
         options: model choices (creep law, flange).
         dead_amplitude_m: envelope under which the hunting has died [m].
+        track: the alignment, read at the travelled distance (GENSYS starts the ramp with a
+            small irregularity); default ideal track. It must cover the ramp's distance.
 
     Returns:
         A :class:`RampResult`.
@@ -200,8 +211,17 @@ def speed_ramp(
     n_sub = max(1, round(BLOCK_S / dt))
     n_blocks = math.ceil(duration / (n_sub * dt))
     rates = np.array([rate, rate / 2])
+    distance = float(travelled_m(n_blocks * n_sub * dt, kmh_to_ms(v0), kmh_to_ms(v1),
+                                 kmh_to_ms(rate / 2)))  # fmt: skip
+    ideal = track is None
+    if ideal:
+        track = ideal_track(distance + 20.0)
+    else:
+        check_one_track(track)
+        check_track_covers(track, RunPlan(step_m=distance, n_saves=1, n_sub=1, i_start=0,
+                                          i_end=1, save=False))  # fmt: skip
     peaks, diverged = _ramp_jit(
-        prepare(params), dt, kmh_to_ms(v0), kmh_to_ms(v1), kmh_to_ms(rates),
+        prepare(params), track, dt, kmh_to_ms(v0), kmh_to_ms(v1), kmh_to_ms(rates),
         disturbance_state(a), options=options, n_blocks=n_blocks, n_sub=n_sub,
     )  # fmt: skip
     peaks, diverged = np.asarray(peaks), np.asarray(diverged)
@@ -225,6 +245,7 @@ def speed_ramp(
         "time_step_s": dt,
         "creep_law": options.creep_law,
         "flange": options.flange,
+        "track": "ideal" if ideal else "given",
     }
     return RampResult(rates, estimate, persists, diverged, t, speed, env, settings)
 
