@@ -224,10 +224,6 @@ def _write_plots(outdir: Path, params, result, args) -> None:
     save_figure(axes[0, 0].figure, outdir / "hunting.png")
 
 
-def _or_none(x: float):
-    return float(x) if math.isfinite(x) else None
-
-
 def _write_ramp(path: Path, ramp, result) -> None:
     import matplotlib
 
@@ -334,11 +330,12 @@ def run(args) -> int:
                 progress=False if args.no_progress else True,
             ).to_dict()  # fmt: skip
         if args.continuation:
+            from railjax.common.jsonio import to_jsonable
             from railjax.studies.stability_paths import continuation
 
             cont = continuation(params, args.speed_kmh, duration_s=args.duration_s,
                                 options=options)  # fmt: skip
-            doc["continuation"] = {"collapse_kmh": _or_none(cont.collapse_kmh[0]),
+            doc["continuation"] = {"collapse_kmh": to_jsonable(cont.collapse_kmh[0]),
                                    **cont.settings}  # fmt: skip
     except (ConfigError, ParameterError) as exc:
         raise CliError(str(exc)) from None

@@ -33,6 +33,7 @@ from railjax.analysis.critical_speed import CriticalSpeed, find_critical_speed
 from railjax.common import resources
 from railjax.common.checks import check_number, check_numbers
 from railjax.common.errors import ConfigError
+from railjax.common.jsonio import to_jsonable
 from railjax.common.precision import require_float64
 from railjax.common.progress import check_progress, progress_bar
 from railjax.common.units import check_speeds_kmh, kmh_to_ms
@@ -194,13 +195,13 @@ class StabilityResult:
         lin = self.linear
         lo, hi = self.onset_bracket_kmh
         return {
-            "nonlinear_critical_speed_kmh": _or_none(self.nonlinear_critical_speed_kmh),
-            "onset_bracket_kmh": [_or_none(lo), _or_none(hi)],
+            "nonlinear_critical_speed_kmh": to_jsonable(self.nonlinear_critical_speed_kmh),
+            "onset_bracket_kmh": [to_jsonable(lo), to_jsonable(hi)],
             "linear_critical_speed_kmh": lin.speed_kmh if lin.found else None,
             "linear_critical_frequency_hz": lin.frequency_hz if lin.found else None,
             "linear_critical_mode": lin.mode or None,
             "bifurcation": self.bifurcation,
-            "small_disturbance_onset_kmh": _or_none(self.small_disturbance_onset_kmh),
+            "small_disturbance_onset_kmh": to_jsonable(self.small_disturbance_onset_kmh),
             "cycle": self.cycle(),
             "disturbances_mm": [_mm(a) for a in self.amplitudes_m],
             "runs": {k: v for k, v in self.settings.items() if k != "half_clearance_m"},
@@ -213,10 +214,6 @@ class StabilityResult:
 def _mm(x_m: float) -> float:
     """``x_m`` in mm, without the binary rounding of the unit change (3e-3 m -> 3.0 mm)."""
     return float(np.round(x_m * 1e3, 9))
-
-
-def _or_none(x: float):
-    return float(x) if math.isfinite(x) else None
 
 
 def _check_amplitudes(amplitudes_m, half_clearance_m: float) -> np.ndarray:
@@ -510,9 +507,9 @@ class StabilityMap:
         for i in range(self.design.n_sets):
             idx = np.unravel_index(i, self.design.shape)
             extra.append({
-                "nonlinear_critical_speed_kmh": _or_none(self.nonlinear_critical_speed_kmh[idx]),
-                "onset_bracket_kmh": [_or_none(self.onset_low_kmh[idx]),
-                                      _or_none(self.nonlinear_critical_speed_kmh[idx])],
+                "nonlinear_critical_speed_kmh": to_jsonable(self.nonlinear_critical_speed_kmh[idx]),
+                "onset_bracket_kmh": [to_jsonable(self.onset_low_kmh[idx]),
+                                      to_jsonable(self.nonlinear_critical_speed_kmh[idx])],
                 "bifurcation": self.bifurcation[idx],
             })  # fmt: skip
         doc = self.linear.to_dict(extra)

@@ -31,6 +31,7 @@ import numpy as np
 from railjax.analysis import limit_cycle as lc
 from railjax.common.checks import check_number
 from railjax.common.errors import ConfigError
+from railjax.common.jsonio import to_jsonable
 from railjax.common.precision import require_float64
 from railjax.common.units import check_speed_kmh, check_speeds_kmh, kmh_to_ms
 from railjax.model.dynamics import evaluate_model, prepare
@@ -103,17 +104,13 @@ class RampResult:
         """JSON-ready summary (no series)."""
         return {
             "rates_kmh_s": self.rates_kmh_s.tolist(),
-            "estimate_kmh": [_or_none(v) for v in self.estimate_kmh],
-            "rate_bias_kmh": _or_none(self.rate_bias_kmh),
-            "extrapolated_kmh": _or_none(self.extrapolated_kmh),
+            "estimate_kmh": [to_jsonable(v) for v in self.estimate_kmh],
+            "rate_bias_kmh": to_jsonable(self.rate_bias_kmh),
+            "extrapolated_kmh": to_jsonable(self.extrapolated_kmh),
             "persists": self.persists.tolist(),
             "diverged": self.diverged.tolist(),
             **self.settings,
         }
-
-
-def _or_none(x: float):
-    return float(x) if math.isfinite(x) else None
 
 
 def travelled_m(t, v_start, v_end, rate):
