@@ -53,11 +53,11 @@ def main(argv=None):
 
     # The loop: one member after the other through one compiled program (compiled first).
     dist = res.settings["distance_m"]
-    hunting_run(car, float(speeds[0]), amps[0], distance_m=dist)
+    hunting_run(car, float(speeds[0]), amps[0], distance_m=dist, step_m=res.settings["step_m"])
     picks = np.linspace(0, speeds.size - 1, a.loop_members).round().astype(int)
     t0 = time.perf_counter()
     for i in picks:
-        hunting_run(car, float(speeds[i]), amps[-1], distance_m=dist)
+        hunting_run(car, float(speeds[i]), amps[-1], distance_m=dist, step_m=res.settings["step_m"])
     loop_per_member = (time.perf_counter() - t0) / len(picks)
     loop_s = loop_per_member * n_members
     out = {

@@ -1,4 +1,4 @@
-"""Running stability by brute force (railjax.studies.stability), held to docs/stability.md §4.
+"""Running stability (railjax.studies.stability*), held to the checks of docs/stability.md §5.
 
 Three cars, each in one compiled program of a few members: the reference car with linear Kalker
 creep and the smooth hinge near its linear critical speed (the runs' small motion is the
@@ -101,7 +101,9 @@ def test_a_cycle_that_grows_from_zero_is_supercritical(params):
 
 def test_a_member_is_the_single_run_and_repeats_exactly(low_friction):
     car, res = low_friction
-    run = st.hunting_run(car, 232.0, 6e-3, distance_m=res.settings["distance_m"])
+    run = st.hunting_run(
+        car, 232.0, 6e-3, distance_m=res.settings["distance_m"], step_m=res.settings["step_m"]
+    )
     n = round(res.settings["window_m"] / run.plan.save_spacing_m)
     assert run.plan.step_m == res.settings["step_m"]
     final = np.abs(run.series.u[-n:]).max()
@@ -190,12 +192,16 @@ def test_ramp_at_the_slower_rate_agrees_with_brute_force(low_friction):
     ramp = speed_ramp(car, 245.0, 215.0, rate_kmh_s=2.0)
     assert not ramp.persists.any() and not ramp.diverged.any()
     v_nl = res.nonlinear_critical_speed_kmh  # 232 km/h on this grid, 231.8 refined
-    # The orbit lags behind the falling speed (slowly near the fold): measured 223.8 km/h at
-    # 2 km/h per s and 227.0 at 1, 230.2 extrapolated to rate zero.
+    # The orbit lags behind the falling speed (slowly near the fold): measured 224.8 km/h at
+    # 2 km/h per s and 227.5 at 1, 230.2 extrapolated to rate zero.
     assert ramp.estimate_kmh[0] < ramp.estimate_kmh[1] < v_nl
     assert ramp.estimate_kmh[1] == pytest.approx(v_nl, rel=0.03)
     assert ramp.extrapolated_kmh == pytest.approx(v_nl, rel=0.01)
-    assert ramp.rate_bias_kmh == pytest.approx(ramp.estimate_kmh[1] - ramp.estimate_kmh[0])
+    assert ramp.rate_bias_kmh == pytest.approx(ramp.estimate_kmh[0] - ramp.estimate_kmh[1])
+    assert not ramp.died_early.any()
+    # Started below the onset, the flange start dies within seconds: no estimate.
+    below = speed_ramp(car, 226.0, 220.0, rate_kmh_s=2.0)
+    assert below.died_early.all() and np.isnan(below.estimate_kmh).all()
 
 
 def test_continuation_collapses_where_brute_force_finds_the_onset(low_friction, params):
@@ -206,6 +212,7 @@ def test_continuation_collapses_where_brute_force_finds_the_onset(low_friction, 
     # 232 and 241.6 km/h).
     cont = continuation([car, params], np.arange(246.0, 226.0, -2.0), duration_s=10.0)
     assert cont.collapse_kmh.tolist() == [232.0, 242.0]
+    assert cont.collapsed.all() and not cont.diverged.any()
     held = cont.outcome[0] >= lc.LIMIT_CYCLE
     assert held[: list(cont.speeds_kmh).index(232.0) + 1].all() and not held[-1]
 

@@ -17,8 +17,8 @@ same speeds on ``--quality`` track: ``instability_rms_kn`` per speed, ``instabil
 ``--plot DIR`` writes ``bifurcation.png``, ``hunting.png`` (time histories below and at the
 onset) and, with ``--ramp``, ``ramp.png``. With ``--vary NAME=LO:HI:N`` (repeatable) the brute
 force runs for every set of the grid in one compiled program
-(:func:`railjax.studies.stability.stability_map`); ``--json`` is then the linear critical-speed
-map of ``railjax modes --vary`` (same creep law) whose records also hold
+(:func:`railjax.studies.stability_map.stability_map`); ``--json`` is then the linear
+critical-speed map of ``railjax modes --vary`` (same creep law) whose records also hold
 ``nonlinear_critical_speed_kmh``, ``onset_bracket_kmh`` and ``bifurcation``, and ``--plot DIR``
 writes ``stability_map.png``.
 """
@@ -174,6 +174,8 @@ def _print_text(doc: dict) -> None:
     if "ramp" in doc:
         r = doc["ramp"]
         est = ", ".join("none" if e is None else f"{e:.1f} km/h" for e in r["estimate_kmh"])
+        if any(r["died_early"]):
+            est += " (died at the start: the ramp began below the onset)"
         rates = " and ".join(f"{a:g}" for a in r["rates_kmh_s"])
         print(f"speed ramp at {rates} km/h per s: hunting dies at {est}")
     if "en14363" in doc:
@@ -183,8 +185,14 @@ def _print_text(doc: dict) -> None:
         print(f"EN 14363 on {e['quality']} ({e['n_seeds']} seeds x {e['length_m']:g} m): "
               f"instability rms above {e['instability_limit_kn']:.1f} kN {where}")  # fmt: skip
     if "continuation" in doc:
-        c = doc["continuation"]["collapse_kmh"]
-        held = "never held" if c is None else f"held down to {c:.1f} km/h"
+        c = doc["continuation"]
+        v = c["collapse_kmh"]
+        if c["diverged"]:
+            held = "diverged (a wheel lifted or the car derailed) before it collapsed"
+        elif v is None:
+            held = "never held"
+        else:
+            held = f"held down to {v:.1f} km/h" + ("" if c["collapsed"] else ", the last speed")
         print(f"continuation: the orbit {held}")
     counts: dict = {}
     for m in doc["members"]:
@@ -214,12 +222,14 @@ def _write_plots(outdir: Path, params, result, args) -> None:
     runs = []
     lo = result.onset_bracket_kmh[0]
     a = cycle["disturbance_mm"] * 1e-3
-    dist = result.settings["distance_m"]
+    dist, step = result.settings["distance_m"], result.settings["step_m"]
+
+    def replay(v):
+        return hunting_run(params, v, a, distance_m=dist, step_m=step, options=options)
+
     if math.isfinite(lo):
-        runs.append((f"{lo:.1f} km/h, disturbance {a * 1e3:g} mm: below the onset",
-                     hunting_run(params, lo, a, distance_m=dist, options=options)))  # fmt: skip
-    runs.append((f"{v_nl:.1f} km/h, disturbance {a * 1e3:g} mm: {cycle['outcome']}",
-                 hunting_run(params, v_nl, a, distance_m=dist, options=options)))  # fmt: skip
+        runs.append((f"{lo:.1f} km/h, disturbance {a * 1e3:g} mm: below the onset", replay(lo)))
+    runs.append((f"{v_nl:.1f} km/h, disturbance {a * 1e3:g} mm: {cycle['outcome']}", replay(v_nl)))
     axes = plot_hunting(runs, half_clearance_m=result.settings["half_clearance_m"])
     save_figure(axes[0, 0].figure, outdir / "hunting.png")
 
@@ -242,7 +252,7 @@ def _run_vary(args, params, options, amplitudes_m) -> int:
     import numpy as np
 
     from railjax.common.errors import ConfigError, ParameterError
-    from railjax.studies import stability as st
+    from railjax.studies import stability_map as sm
 
     grid = vary_grid(args)
     if args.ramp or args.continuation or args.en14363:
@@ -250,7 +260,7 @@ def _run_vary(args, params, options, amplitudes_m) -> int:
     if args.plot is not None and len(grid) > 2:
         raise CliError(f"--plot draws one or two --vary parameters, got {len(grid)}")
     try:
-        smap = st.stability_map(
+        smap = sm.stability_map(
             params, grid, args.speed_kmh, amplitudes_m, duration_s=args.duration_s,
             options=options, refine=not args.no_refine,
             progress=False if args.no_progress else True,
@@ -279,7 +289,7 @@ def _run_vary(args, params, options, amplitudes_m) -> int:
         idx = np.unravel_index(k, design.shape)
         vals = ", ".join(f"{n}={v:g}" for n, v in design.set_values(k).items())
         v_nl = smap.nonlinear_critical_speed_kmh[idx]
-        v_lin = st.linear_at(smap.linear, k).speed_kmh
+        v_lin = sm.linear_at(smap.linear, k).speed_kmh
         nl = "none" if not math.isfinite(v_nl) else f"{v_nl:.1f}"
         ln = "none" if not math.isfinite(v_lin) else f"{v_lin:.1f}"
         print(f"  {vals}: {nl}, {ln}, {smap.bifurcation[idx] or '-'}")
@@ -336,6 +346,8 @@ def run(args) -> int:
             cont = continuation(params, args.speed_kmh, duration_s=args.duration_s,
                                 options=options)  # fmt: skip
             doc["continuation"] = {"collapse_kmh": to_jsonable(cont.collapse_kmh[0]),
+                                   "collapsed": bool(cont.collapsed[0]),
+                                   "diverged": bool(cont.diverged[0]),
                                    **cont.settings}  # fmt: skip
     except (ConfigError, ParameterError) as exc:
         raise CliError(str(exc)) from None

@@ -48,9 +48,14 @@ from railjax.solve.plan import RunConfig, RunPlan, make_plan
 from railjax.solve.simulate import SimulationResult, shard_batch, simulate
 
 __all__ = [
-    "StabilityMap",
-    "stability_map",
-    "linear_at",
+    "MemberRunner",
+    "bifurcation_kind",
+    "check_amplitudes",
+    "decay_test_text",
+    "inner_speeds",
+    "onset",
+    "study_plan",
+    "to_mm",
     "DEFAULT_AMPLITUDES_M",
     "DEFAULT_DURATION_S",
     "StabilityResult",
@@ -164,7 +169,7 @@ class StabilityResult:
                 for k, a in enumerate(self.amplitudes_m):
                     out.append({
                         "speed_kmh": float(v),
-                        "disturbance_mm": _mm(a),
+                        "disturbance_mm": to_mm(a),
                         "outcome": lc.OUTCOMES[int(batch.outcome[i, k])],
                         "amplitude_mm": float(batch.amplitude_m[i, k] * 1e3),
                         "growth_rate": float(batch.growth_rate[i, k]),
@@ -203,7 +208,7 @@ class StabilityResult:
             "bifurcation": self.bifurcation,
             "small_disturbance_onset_kmh": to_jsonable(self.small_disturbance_onset_kmh),
             "cycle": self.cycle(),
-            "disturbances_mm": [_mm(a) for a in self.amplitudes_m],
+            "disturbances_mm": [to_mm(a) for a in self.amplitudes_m],
             "runs": {k: v for k, v in self.settings.items() if k != "half_clearance_m"},
             "half_clearance_mm": self.settings["half_clearance_m"] * 1e3,
             "members": self.members(),
@@ -211,12 +216,13 @@ class StabilityResult:
         }
 
 
-def _mm(x_m: float) -> float:
+def to_mm(x_m: float) -> float:
     """``x_m`` in mm, without the binary rounding of the unit change (3e-3 m -> 3.0 mm)."""
     return float(np.round(x_m * 1e3, 9))
 
 
-def _check_amplitudes(amplitudes_m, half_clearance_m: float) -> np.ndarray:
+def check_amplitudes(amplitudes_m, half_clearance_m: float) -> np.ndarray:
+    """The disturbances [m], sorted and unique, each in ``(0, half_clearance_m]`` (else raises)."""
     a = np.atleast_1d(check_numbers(amplitudes_m, "amplitudes_m", unit="m"))
     if a.ndim != 1 or a.size == 0:
         raise ConfigError(f"amplitudes_m must be one or more numbers [m], got shape {a.shape}")
@@ -230,7 +236,8 @@ def _check_amplitudes(amplitudes_m, half_clearance_m: float) -> np.ndarray:
     return np.unique(a)
 
 
-def _plan(params, speeds_kmh, duration_s, options, integrator) -> tuple[RunPlan, int]:
+def study_plan(params, speeds_kmh, duration_s, options, integrator) -> tuple[RunPlan, int]:
+    """``(plan, samples per window)`` of the members: ``duration_s`` at the highest speed."""
     distance = duration_s * kmh_to_ms(float(speeds_kmh.max()))
     config = RunConfig(length_m=distance, lead_in_m=0.0, save_spacing_m=SAVE_SPACING_M,
                        options=options, integrator=integrator)  # fmt: skip
@@ -245,7 +252,7 @@ def _plan(params, speeds_kmh, duration_s, options, integrator) -> tuple[RunPlan,
     return plan, n_window
 
 
-class _Runner:
+class MemberRunner:
     """Runs ``(set, speed, amplitude)`` members in chunks of one compiled program."""
 
     def __init__(self, sets, plan, n_window, n_members, bar, floor_m, settle_tol):
@@ -292,12 +299,21 @@ class _Runner:
         ]
 
 
-def _inner(lo: float, hi: float, n: int) -> np.ndarray:
+def decay_test_text(floor_m: float, settle_tol: float) -> str:
+    """The decay test in words, for reports."""
+    return (
+        f"decayed when the final window's max |u| is under {floor_m * 1e3:g} mm, decaying when "
+        f"it is at most {1 - settle_tol:g} x the window before's; windows of "
+        f"{WINDOW_FRACTION:g} of the run each"
+    )
+
+
+def inner_speeds(lo: float, hi: float, n: int) -> np.ndarray:
     """``n`` speeds strictly between ``lo`` and ``hi`` [km/h], evenly spaced."""
     return np.linspace(lo, hi, n + 2)[1:-1]
 
 
-def _onset(batches: list[Batch]) -> tuple[float, float]:
+def onset(batches: list[Batch]) -> tuple[float, float]:
     """``(lo, hi)``: the lowest speed with sustained motion (``hi``) and the speed below it.
 
     ``lo`` is the highest speed below ``hi`` (every run there died out); NaN when ``hi`` is the
@@ -330,7 +346,8 @@ def _coexist(b: Batch, amplitudes_m: np.ndarray) -> bool:
     return False
 
 
-def _bifurcation(batches, amplitudes_m, v_nl: float, lo: float, linear: CriticalSpeed):
+def bifurcation_kind(batches, amplitudes_m, v_nl: float, lo: float, linear: CriticalSpeed):
+    """``"subcritical"``, ``"supercritical"`` or ``None`` by the rule of the module docstring."""
     if not math.isfinite(v_nl):
         return None
     resolution = v_nl - lo if math.isfinite(lo) else 0.0
@@ -367,7 +384,7 @@ def stability(
         params: vehicle parameters (a car on a contact table too).
         speeds_kmh: speeds of the grid [km/h] (sorted; duplicates dropped).
         amplitudes_m: lateral disturbances [m] (:func:`disturbance_state`), each in ``(0, half
-            clearance + 30 mm)``; include one that reaches the flange (docs/stability.md §2).
+            clearance]``; include one that reaches the flange (docs/stability.md §2).
         duration_s: run length at the highest speed [s]; every member runs the same distance.
         options: model choices (creep law, flange); the linear critical speed uses the same.
         integrator: ``"rk4"`` or ``"etdrk4"`` (:class:`railjax.RunConfig`).
@@ -395,14 +412,14 @@ def stability(
     check_options(options)
     progress = check_progress(progress)
     v = np.unique(check_speeds_kmh(speeds_kmh))
-    a = _check_amplitudes(amplitudes_m, 0.5 * float(params.track.clearance))
+    a = check_amplitudes(amplitudes_m, 0.5 * float(params.track.clearance))
     duration_s = check_number(duration_s, "duration_s", unit="s", positive=True)
     floor_m = check_number(floor_m, "floor_m", unit="m", positive=True)
     settle_tol = check_number(settle_tol, "settle_tol", positive=True)
     if settle_tol >= 1.0:
         raise ConfigError(f"settle_tol must be in (0, 1), got {settle_tol:g}")
     refine = bool(refine) and v.size >= 2
-    plan, n_window = _plan(params, v, duration_s, options, integrator)
+    plan, n_window = study_plan(params, v, duration_s, options, integrator)
     n_members = v.size * a.size
     n_calls_each = -(-n_members // min(n_members, MAX_CHUNK))
     resources.check_run(plan, what="stability", n_members=n_members * (1 + refine),
@@ -411,15 +428,15 @@ def stability(
     total = n_calls_each * (1 + refine)
     desc = f"stability, {n_members} runs of {duration_s:g} s" + (" + refinement" * refine)
     with progress_bar(progress, total=total, unit="call", desc=desc) as bar:
-        runner = _Runner([params], plan, n_window, n_members, bar, floor_m, settle_tol)
+        runner = MemberRunner([params], plan, n_window, n_members, bar, floor_m, settle_tol)
         (grid,) = runner.run(v, a)
         batches = [grid]
-        lo, hi = _onset(batches)
+        lo, hi = onset(batches)
         refinement = None
         if refine and math.isfinite(lo):
-            (refinement,) = runner.run(_inner(lo, hi, v.size), a)
+            (refinement,) = runner.run(inner_speeds(lo, hi, v.size), a)
             batches.append(refinement)
-            lo, hi = _onset(batches)
+            lo, hi = onset(batches)
     linear = find_critical_speed(params, options=options)
     settings = {
         "duration_s": duration_s,
@@ -428,11 +445,7 @@ def stability(
         "step_m": plan.step_m,
         "floor_mm": floor_m * 1e3,
         "settle_tol": settle_tol,
-        "decay_test": (
-            f"decayed when the final window's max |u| is under {floor_m * 1e3:g} mm, decaying "
-            f"when it is at most {1 - settle_tol:g} x the window before's; windows of "
-            f"{WINDOW_FRACTION:g} of the run each"
-        ),
+        "decay_test": decay_test_text(floor_m, settle_tol),
         "disturbance": "wheelsets and bogies displaced laterally by the amplitude, at rest",
         "creep_law": options.creep_law,
         "flange": options.flange,
@@ -447,7 +460,7 @@ def stability(
         nonlinear_critical_speed_kmh=hi,
         onset_bracket_kmh=(lo, hi),
         linear=linear,
-        bifurcation=_bifurcation(batches, a, hi, lo, linear),
+        bifurcation=bifurcation_kind(batches, a, hi, lo, linear),
         small_disturbance_onset_kmh=_first_sustained(batches, 0),
         settings=settings,
     )
@@ -459,157 +472,21 @@ def hunting_run(
     amplitude_m: float,
     *,
     distance_m: float,
+    step_m: float | None = None,
     options: ModelOptions = ModelOptions(),
     integrator: str = "rk4",
 ) -> SimulationResult:
     """One member of the study again, with its time series (``series.u``, ``series.time``).
 
-    The same start (:func:`disturbance_state`), ideal track and distance as the study's members
-    (``distance_m``: :attr:`StabilityResult.settings` ``["distance_m"]``), saved every
-    :data:`SAVE_SPACING_M`: its final window is the one the study measured.
+    The same start (:func:`disturbance_state`), ideal track, distance and step as the study's
+    members (``distance_m``, ``step_m``: :attr:`StabilityResult.settings`; the study's step is
+    that of its lowest speed), saved every :data:`SAVE_SPACING_M`: its final window is the one
+    the study measured. ``step_m=None``: the default step at ``speed_kmh``.
     """
     distance_m = check_number(distance_m, "distance_m", unit="m", positive=True)
-    config = RunConfig(length_m=distance_m, lead_in_m=0.0, save_spacing_m=SAVE_SPACING_M,
-                       options=check_options(options), integrator=integrator)  # fmt: skip
+    config = RunConfig(length_m=distance_m, lead_in_m=0.0, step_m=step_m,
+                       save_spacing_m=SAVE_SPACING_M, options=check_options(options),
+                       integrator=integrator)  # fmt: skip
     plan = make_plan(config, params, [speed_kmh])
     track = ideal_track(plan.track_length_m)
     return simulate(params, track, speed_kmh, config, initial_state=disturbance_state(amplitude_m))
-
-
-@dataclasses.dataclass(frozen=True)
-class StabilityMap:
-    """Result of :func:`stability_map`: the non-linear critical speed of every parameter set.
-
-    Attributes:
-        linear: the linear critical speeds of the same sets, same creep law
-            (:class:`railjax.analysis.critical_speed.CriticalSpeedMap`; its ``design``).
-        nonlinear_critical_speed_kmh: ``design.shape`` lowest speed with sustained motion [km/h]
-            (NaN: every run decayed).
-        onset_low_kmh: ``design.shape`` highest all-decayed speed below it [km/h] (NaN: none).
-        bifurcation: ``design.shape`` ``"subcritical"``, ``"supercritical"`` or ``None``.
-        settings: the runs (durations, windows, decay test, speeds, disturbances).
-    """
-
-    linear: object
-    nonlinear_critical_speed_kmh: np.ndarray
-    onset_low_kmh: np.ndarray
-    bifurcation: np.ndarray
-    settings: dict
-
-    @property
-    def design(self):
-        """The parameter design (:class:`railjax.model.vary.ParameterDesign`)."""
-        return self.linear.design
-
-    def to_dict(self) -> dict:
-        """JSON-ready: the linear map's sets, each with its non-linear record."""
-        extra = []
-        for i in range(self.design.n_sets):
-            idx = np.unravel_index(i, self.design.shape)
-            extra.append({
-                "nonlinear_critical_speed_kmh": to_jsonable(self.nonlinear_critical_speed_kmh[idx]),
-                "onset_bracket_kmh": [to_jsonable(self.onset_low_kmh[idx]),
-                                      to_jsonable(self.nonlinear_critical_speed_kmh[idx])],
-                "bifurcation": self.bifurcation[idx],
-            })  # fmt: skip
-        doc = self.linear.to_dict(extra)
-        doc["runs"] = {k: v for k, v in self.settings.items() if k != "settle_tol"}
-        return doc
-
-
-def stability_map(
-    params: VehicleParams,
-    vary,
-    speeds_kmh,
-    amplitudes_m=DEFAULT_AMPLITUDES_M,
-    *,
-    duration_s: float = DEFAULT_DURATION_S,
-    options: ModelOptions = ModelOptions(),
-    refine: bool = True,
-    floor_m: float = FLOOR_M,
-    settle_tol: float = SETTLE_TOL,
-    progress: bool | None = None,
-) -> StabilityMap:
-    """:func:`stability` for every parameter set of ``vary``, all sets in one compiled program.
-
-    Members are ``set x speed x disturbance``; the refinement batch (of the same size, hence the
-    same program) splits each set's own interval below its first sustained motion. Beside it, the
-    linear critical speed of every set (:func:`railjax.analysis.critical_speed.critical_speed_map`,
-    same creep law).
-
-    Args:
-        params: the car whose values ``vary`` replaces.
-        vary: a grid ``{name: values}`` or a list of ``{name: value}`` sets, SI
-            (:func:`railjax.model.vary.parameter_design`).
-        speeds_kmh: speeds of the grid [km/h], the same for every set.
-        amplitudes_m: lateral disturbances [m] (:func:`stability`).
-        duration_s: run length at the highest speed [s].
-        options: model choices; the linear map uses the same.
-        refine: run the refinement batch.
-        floor_m: final amplitude under which a run has decayed [m].
-        settle_tol: relative change between the two final windows that counts as settled [1].
-        progress: a bar over the compiled calls (``None``: on a terminal).
-    """
-    from railjax.analysis.critical_speed import check_modes_grid, critical_speed_map
-    from railjax.model.vary import parameter_design, parameter_sets
-    from railjax.solve.plan import plan_for_sets
-
-    require_float64()
-    validate_params(params)
-    check_options(options)
-    progress = check_progress(progress)
-    check_modes_grid(vary)
-    sets = parameter_sets(params, parameter_design(vary))
-    v = np.unique(check_speeds_kmh(speeds_kmh))
-    half = min(0.5 * float(p.track.clearance) for p in sets)
-    a = _check_amplitudes(amplitudes_m, half)
-    duration_s = check_number(duration_s, "duration_s", unit="s", positive=True)
-    floor_m = check_number(floor_m, "floor_m", unit="m", positive=True)
-    settle_tol = check_number(settle_tol, "settle_tol", positive=True)
-    refine = bool(refine) and v.size >= 2
-    _, n_window = _plan(params, v, duration_s, options, "rk4")  # the same checks as stability()
-    config = RunConfig(length_m=duration_s * kmh_to_ms(float(v.max())), lead_in_m=0.0,
-                       save_spacing_m=SAVE_SPACING_M, options=options)  # fmt: skip
-    plan = plan_for_sets(config, sets, v)  # stable for every set
-    n_window = int(WINDOW_FRACTION * plan.n_saves)
-    n_members = len(sets) * v.size * a.size
-    resources.check_run(plan, what="stability map", n_members=n_members * (1 + refine),
-                        chunk=min(n_members, MAX_CHUNK), given_track_nodes=2, keep_series=False,
-                        n_sets=len(sets))  # fmt: skip
-    calls = -(-n_members // min(n_members, MAX_CHUNK)) * (1 + refine)
-    desc = f"stability map, {len(sets)} sets x {v.size * a.size} runs"
-    with progress_bar(progress, total=calls, unit="call", desc=desc) as bar:
-        runner = _Runner(sets, plan, n_window, n_members, bar, floor_m, settle_tol)
-        grids = runner.run(v, a)
-        onsets = [_onset([g]) for g in grids]
-        refined = [None] * len(sets)
-        if refine:
-            # A set without a bracket re-runs its grid's first speeds; those runs are not used.
-            inner = np.stack([_inner(lo, hi, v.size) if math.isfinite(lo) else v
-                              for lo, hi in onsets])  # fmt: skip
-            refined = runner.run(inner, a)
-    linear = critical_speed_map(params, vary, options=options)
-    shape = linear.design.shape
-    v_nl, lo_nl, kinds = np.full(len(sets), np.nan), np.full(len(sets), np.nan), []
-    for k, (g, r) in enumerate(zip(grids, refined, strict=True)):
-        batches = [g] + ([r] if r is not None and math.isfinite(onsets[k][0]) else [])
-        lo, hi = _onset(batches)
-        lin = linear_at(linear, k)
-        v_nl[k], lo_nl[k] = hi, lo
-        kinds.append(_bifurcation(batches, a, hi, lo, lin))
-    settings = {"duration_s": duration_s, "distance_m": plan.distance_m,
-                "window_m": n_window * plan.save_spacing_m, "step_m": plan.step_m,
-                "speeds_kmh": v.tolist(), "disturbances_mm": [_mm(x) for x in a],
-                "creep_law": options.creep_law, "flange": options.flange,
-                "settle_tol": settle_tol, "floor_mm": floor_m * 1e3}  # fmt: skip
-    return StabilityMap(linear, v_nl.reshape(shape), lo_nl.reshape(shape),
-                        np.array(kinds, dtype=object).reshape(shape), settings)  # fmt: skip
-
-
-def linear_at(linear, k: int) -> CriticalSpeed:
-    """Set ``k`` (row-major) of a critical-speed map as a :class:`CriticalSpeed`."""
-    idx = np.unravel_index(k, linear.design.shape)
-    return CriticalSpeed(float(linear.speed_kmh[idx]), bool(linear.found[idx]),
-                         bool(linear.unstable_at_v_min[idx]), linear.v_min_kmh, linear.v_max_kmh,
-                         str(linear.mode[idx]), float(linear.frequency_hz[idx]),
-                         float(linear.margin[idx]))  # fmt: skip

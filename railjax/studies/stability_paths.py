@@ -6,12 +6,12 @@ both from the flange-reaching disturbance (:func:`disturbance_state` at the half
 * :func:`speed_ramp`: one run with the speed falling linearly inside the integrator,
   ``V(t) = max(V_start - a t, V_end)``. The creepages use the current speed at every Runge-Kutta
   stage, and the track (ideal by default, or one given) is read at the travelled distance
-  ``x(t) = integral of V`` (:func:`travelled_m`). The hunting dies where the orbit's envelope
-  (the largest ``|u|`` over a sliding :data:`ENVELOPE_S` window) falls below
-  ``dead_amplitude_m`` for good; the speed then is the estimate. The orbit lags behind a
-  falling speed, so the estimate is biased low by the rate: the ramp runs at ``a`` and at
-  ``a / 2`` in one compiled call and reports both, their difference (the bias of the slower
-  ramp, to first order in the rate) and the estimate extrapolated to rate zero.
+  ``x(t) = integral of V`` (:func:`travelled_m`). The hunting dies after the last block of
+  :data:`BLOCK_S` whose largest ``|u|`` reaches ``dead_amplitude_m``; the speed then is the
+  estimate (the figure draws the :data:`ENVELOPE_S` sliding maximum of those peaks). The
+  orbit lags behind a falling speed, so the estimate is biased low by the rate: the ramp runs
+  at ``a`` and at ``a / 2`` in one compiled call and reports both, their difference (the bias
+  of the slower ramp, to first order in the rate) and the estimate extrapolated to rate zero.
 * :func:`continuation` (ideal track): from the hunting orbit at the highest speed, the speed is
   lowered step by step, each step starting from the previous step's last state, until the orbit
   collapses (the decay test of :mod:`railjax.analysis.limit_cycle`). Sequential in speed (one
@@ -58,6 +58,9 @@ ENVELOPE_S = 0.5
 """Sliding window of the ramp's envelope [s]: two periods of hunting at 4 Hz."""
 BLOCK_S = 0.02
 """The ramp keeps the largest ``|u|`` of each block of about this length [s]."""
+EARLY_S = 3.0
+"""A ramp whose motion dies within this [s] of its start began below the onset: a flange start
+below the non-linear critical speed decays within a few seconds."""
 DEAD_AMPLITUDE_M = 1e-3
 """Envelope under which the ramp's hunting has died [m]: far below a flange cycle, far above the
 centred state's remaining motion."""
@@ -74,6 +77,8 @@ class RampResult:
         estimate_kmh: (2,) speed at which the hunting died [km/h]; NaN when it did not die
             before ``v_end_kmh`` (``persists``) or had died before the first envelope window.
         persists: (2,) bool, still hunting when the speed reached ``v_end_kmh``.
+        died_early: (2,) bool, the motion died within :data:`EARLY_S` of the start: the ramp
+            began below the non-linear critical speed (no estimate).
         diverged: (2,) bool, the run derailed or lifted a wheel (frozen from then on).
         time_s: (n,) time of each envelope block [s].
         speed_kmh: (2, n) speed at that time [km/h].
@@ -84,6 +89,7 @@ class RampResult:
     rates_kmh_s: np.ndarray
     estimate_kmh: np.ndarray
     persists: np.ndarray
+    died_early: np.ndarray
     diverged: np.ndarray
     time_s: np.ndarray
     speed_kmh: np.ndarray
@@ -92,13 +98,17 @@ class RampResult:
 
     @property
     def rate_bias_kmh(self) -> float:
-        """Estimate at ``a / 2`` minus at ``a`` [km/h]: the slower ramp's bias, to first order."""
-        return float(self.estimate_kmh[1] - self.estimate_kmh[0])
+        """The slower ramp's bias [km/h], to first order in the rate.
+
+        The estimate at ``a`` minus that at ``a / 2``: negative, the orbit outlives a falling
+        speed.
+        """
+        return float(self.estimate_kmh[0] - self.estimate_kmh[1])
 
     @property
     def extrapolated_kmh(self) -> float:
         """The estimate extrapolated linearly to rate zero [km/h]."""
-        return float(self.estimate_kmh[1] + self.rate_bias_kmh)
+        return float(self.estimate_kmh[1] - self.rate_bias_kmh)
 
     def to_dict(self) -> dict:
         """JSON-ready summary (no series)."""
@@ -108,6 +118,7 @@ class RampResult:
             "rate_bias_kmh": to_jsonable(self.rate_bias_kmh),
             "extrapolated_kmh": to_jsonable(self.extrapolated_kmh),
             "persists": self.persists.tolist(),
+            "died_early": self.died_early.tolist(),
             "diverged": self.diverged.tolist(),
             **self.settings,
         }
@@ -202,6 +213,8 @@ def speed_ramp(
     if a > half_clear * (1 + 1e-9):
         raise ConfigError(f"amplitude_m = {a:g} m is beyond the half clearance {half_clear:g} m")
     dead = check_number(dead_amplitude_m, "dead_amplitude_m", unit="m", positive=True)
+    if not dead < a:
+        raise ConfigError(f"dead_amplitude_m = {dead:g} m must be below the start's {a:g} m")
     # Stable at the lowest speed (the creep modes' rate ~ C / V), accurate at the highest.
     dt = min(default_step_m(params, v1) / kmh_to_ms(v1), DEFAULT_STEP_M / kmh_to_ms(v0))
     duration = (v0 - v1) / (rate / 2) + 2 * ENVELOPE_S
@@ -226,13 +239,18 @@ def speed_ramp(
     speed = np.maximum(v0 - rates[:, None] * t[None, :], v1)
     env = _sliding_max(peaks, max(1, round(ENVELOPE_S / (n_sub * dt))))
     estimate = np.full(2, np.nan)
-    persists = np.zeros(2, bool)
+    persists, early = np.zeros(2, bool), np.zeros(2, bool)
     for i in range(2):
-        alive = np.flatnonzero(env[i] >= dead)
+        # The last block whose peak reaches the threshold (the envelope's window would add its
+        # own length as a lag).
+        alive = np.flatnonzero(peaks[i] >= dead)
+        last = alive[-1] if alive.size else 0
         # Still hunting when the speed reached the ramp's end: the estimate lies below it.
-        persists[i] = alive.size > 0 and bool(speed[i, alive[-1]] <= v1)
-        if not persists[i] and alive.size and not diverged[i]:
-            estimate[i] = speed[i, alive[-1]]
+        persists[i] = alive.size > 0 and bool(speed[i, last] <= v1)
+        # Died while the start's transient was still decaying: the ramp began below the onset.
+        early[i] = not persists[i] and t[last] < EARLY_S
+        if not (persists[i] or early[i] or diverged[i]):
+            estimate[i] = speed[i, last]
     settings = {
         "v_start_kmh": v0,
         "v_end_kmh": v1,
@@ -244,7 +262,7 @@ def speed_ramp(
         "flange": options.flange,
         "track": "ideal" if ideal else "given",
     }
-    return RampResult(rates, estimate, persists, diverged, t, speed, env, settings)
+    return RampResult(rates, estimate, persists, early, diverged, t, speed, env, settings)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -256,8 +274,12 @@ class ContinuationResult:
         outcome: (n_sets, n_speed) outcome index (:data:`railjax.analysis.limit_cycle.OUTCOMES`).
         amplitude_m: (n_sets, n_speed) final-window amplitude [m].
         frequency_hz: (n_sets, n_speed) its frequency [Hz].
-        collapse_kmh: (n_sets,) lowest speed the orbit held before it first collapsed [km/h];
-            NaN when no orbit was sustained at the first speed.
+        collapse_kmh: (n_sets,) lowest speed the orbit held before it first collapsed [km/h]
+            (the last speed when it never did); NaN when no orbit was sustained at the first
+            speed or the path diverged before it collapsed.
+        collapsed: (n_sets,) bool, the orbit collapsed within the speeds run.
+        diverged: (n_sets,) bool, a step derailed or lifted a wheel before the orbit collapsed
+            (the later steps start from a frozen state and say nothing).
         settings: durations, windows, model choices.
     """
 
@@ -266,6 +288,8 @@ class ContinuationResult:
     amplitude_m: np.ndarray
     frequency_hz: np.ndarray
     collapse_kmh: np.ndarray
+    collapsed: np.ndarray
+    diverged: np.ndarray
     settings: dict
 
 
@@ -321,6 +345,12 @@ def continuation(
     if any(0.5 * float(c.track.clearance) != half for c in cars):
         raise ConfigError("the cars of one continuation share the clearance")
     a = half if amplitude_m is None else check_number(amplitude_m, "amplitude_m", positive=True)
+    if a > half * (1 + 1e-9):
+        raise ConfigError(f"amplitude_m = {a:g} m is beyond the half clearance {half:g} m")
+    floor_m = check_number(floor_m, "floor_m", unit="m", positive=True)
+    settle_tol = check_number(settle_tol, "settle_tol", positive=True)
+    if settle_tol >= 1.0:
+        raise ConfigError(f"settle_tol must be in (0, 1), got {settle_tol:g}")
     config = RunConfig(length_m=duration_s * kmh_to_ms(v[0]), lead_in_m=0.0,
                        save_spacing_m=SAVE_SPACING_M, options=options)  # fmt: skip
     plan = plan_for_sets(config, cars, v)
@@ -333,14 +363,18 @@ def continuation(
     out = jax.tree_util.tree_map(np.asarray, out)
     outcome = lc.classify(out["amplitude_m"], out["previous_m"], out["diverged"], half,
                           floor_m=floor_m, settle_tol=settle_tol)  # fmt: skip
-    sustained = outcome >= lc.LIMIT_CYCLE
+    # The orbit holds while its motion is sustained and finite; a diverged step ends the path.
+    held_step = (outcome >= lc.LIMIT_CYCLE) & (outcome != lc.DIVERGED)
     collapse = np.full(len(cars), np.nan)
-    for i, s in enumerate(sustained):
-        held = np.flatnonzero(np.cumprod(s))
-        if held.size:
-            collapse[i] = v[held[-1]]
+    collapsed, diverged = np.zeros(len(cars), bool), np.zeros(len(cars), bool)
+    for i, s in enumerate(held_step):
+        n_held = int(np.cumprod(s).sum())
+        diverged[i] = n_held < v.size and outcome[i, n_held] == lc.DIVERGED
+        collapsed[i] = n_held < v.size and not diverged[i]
+        if n_held and not diverged[i]:
+            collapse[i] = v[n_held - 1]
     settings = {"duration_s": duration_s, "distance_m": plan.distance_m,
                 "window_m": n_window * plan.save_spacing_m, "disturbance_mm": a * 1e3,
                 "creep_law": options.creep_law, "flange": options.flange}  # fmt: skip
     return ContinuationResult(v, outcome, out["amplitude_m"], out["frequency_hz"], collapse,
-                              settings)  # fmt: skip
+                              collapsed, diverged, settings)  # fmt: skip

@@ -47,11 +47,12 @@ def decay_plan(config: RunConfig, cars, speed_kmh: float, duration_s: float) -> 
 
 
 def decay_measure(model, plan: RunPlan, speed_kmh) -> jax.Array:
-    """How a flange-reaching disturbance decays at ``speed_kmh``: a smooth number in [0, ~1.2].
+    """How a flange-reaching disturbance decays at ``speed_kmh``: a smooth number, >= 0.
 
     One run on ideal track from :func:`disturbance_state` at the half clearance; the rms of ``u``
     over the four wheelsets and the final window (a quarter of ``plan``) divided by the half
-    clearance [1]. About 0.75 on a flange hunting orbit, 0 when the motion has died out; unlike
+    clearance [1]. About 0.75 on a flange hunting orbit, 0 when the motion has died out (a run
+    that derails is frozen there, where it is larger still: about 6); unlike
     the window's maximum it has a derivative everywhere, so ``jax.grad`` and central
     differences agree (a term of the tuning objective: :class:`railjax.studies.objective.
     Objective` ``stability_kmh``).
