@@ -51,6 +51,7 @@ __all__ = [
     "MemberRunner",
     "bifurcation_kind",
     "check_amplitudes",
+    "check_decay_test",
     "decay_test_text",
     "inner_speeds",
     "onset",
@@ -299,6 +300,15 @@ class MemberRunner:
         ]
 
 
+def check_decay_test(floor_m, settle_tol) -> tuple[float, float]:
+    """The decay test's ``floor_m`` [m] (> 0) and ``settle_tol`` (in (0, 1)), or raises."""
+    floor_m = check_number(floor_m, "floor_m", unit="m", positive=True)
+    settle_tol = check_number(settle_tol, "settle_tol", positive=True)
+    if settle_tol >= 1.0:
+        raise ConfigError(f"settle_tol must be in (0, 1), got {settle_tol:g}")
+    return floor_m, settle_tol
+
+
 def decay_test_text(floor_m: float, settle_tol: float) -> str:
     """The decay test in words, for reports."""
     return (
@@ -414,10 +424,7 @@ def stability(
     v = np.unique(check_speeds_kmh(speeds_kmh))
     a = check_amplitudes(amplitudes_m, 0.5 * float(params.track.clearance))
     duration_s = check_number(duration_s, "duration_s", unit="s", positive=True)
-    floor_m = check_number(floor_m, "floor_m", unit="m", positive=True)
-    settle_tol = check_number(settle_tol, "settle_tol", positive=True)
-    if settle_tol >= 1.0:
-        raise ConfigError(f"settle_tol must be in (0, 1), got {settle_tol:g}")
+    floor_m, settle_tol = check_decay_test(floor_m, settle_tol)
     refine = bool(refine) and v.size >= 2
     plan, n_window = study_plan(params, v, duration_s, options, integrator)
     n_members = v.size * a.size

@@ -16,7 +16,6 @@ import numpy as np
 from railjax.analysis.critical_speed import CriticalSpeed
 from railjax.common import resources
 from railjax.common.checks import check_number
-from railjax.common.errors import ConfigError
 from railjax.common.jsonio import to_jsonable
 from railjax.common.precision import require_float64
 from railjax.common.progress import check_progress, progress_bar
@@ -35,6 +34,7 @@ from railjax.studies.stability import (
     MemberRunner,
     bifurcation_kind,
     check_amplitudes,
+    check_decay_test,
     decay_test_text,
     inner_speeds,
     onset,
@@ -135,10 +135,7 @@ def stability_map(
     half = min(0.5 * float(p.track.clearance) for p in sets)
     a = check_amplitudes(amplitudes_m, half)
     duration_s = check_number(duration_s, "duration_s", unit="s", positive=True)
-    floor_m = check_number(floor_m, "floor_m", unit="m", positive=True)
-    settle_tol = check_number(settle_tol, "settle_tol", positive=True)
-    if settle_tol >= 1.0:
-        raise ConfigError(f"settle_tol must be in (0, 1), got {settle_tol:g}")
+    floor_m, settle_tol = check_decay_test(floor_m, settle_tol)
     refine = bool(refine) and v.size >= 2
     study_plan(params, v, duration_s, options, "rk4")  # the same checks as stability()
     config = RunConfig(length_m=duration_s * kmh_to_ms(float(v.max())), lead_in_m=0.0,

@@ -48,6 +48,7 @@ from railjax.studies.stability import (
     SAVE_SPACING_M,
     SETTLE_TOL,
     WINDOW_FRACTION,
+    check_decay_test,
     disturbance_state,
     ideal_track,
 )
@@ -347,10 +348,7 @@ def continuation(
     a = half if amplitude_m is None else check_number(amplitude_m, "amplitude_m", positive=True)
     if a > half * (1 + 1e-9):
         raise ConfigError(f"amplitude_m = {a:g} m is beyond the half clearance {half:g} m")
-    floor_m = check_number(floor_m, "floor_m", unit="m", positive=True)
-    settle_tol = check_number(settle_tol, "settle_tol", positive=True)
-    if settle_tol >= 1.0:
-        raise ConfigError(f"settle_tol must be in (0, 1), got {settle_tol:g}")
+    floor_m, settle_tol = check_decay_test(floor_m, settle_tol)
     config = RunConfig(length_m=duration_s * kmh_to_ms(v[0]), lead_in_m=0.0,
                        save_spacing_m=SAVE_SPACING_M, options=options)  # fmt: skip
     plan = plan_for_sets(config, cars, v)
