@@ -25,6 +25,7 @@ from railjax.common.units import check_speed_kmh
 from railjax.model import linearise
 from railjax.solve.integrate import POINTS
 from railjax.solve.plan import RunPlan
+from railjax.studies.stability_term import DECAY_DURATION_S
 
 __all__ = [
     "DIVERGED_PENALTY",
@@ -84,7 +85,7 @@ class Objective:
     diverged_penalty: float = DIVERGED_PENALTY
     stability_kmh: float | None = None
     stability_weight: float = 1.0
-    stability_duration_s: float = 10.0
+    stability_duration_s: float = DECAY_DURATION_S
     stability_plan: RunPlan | None = None
 
     def __post_init__(self):

@@ -45,6 +45,7 @@ from railjax.solve.simulate import check_one_track
 from railjax.solve.step import DEFAULT_STEP_M, default_step_m
 from railjax.studies.stability import (
     FLOOR_M,
+    MIN_WINDOW_SAMPLES,
     SAVE_SPACING_M,
     SETTLE_TOL,
     WINDOW_FRACTION,
@@ -353,7 +354,7 @@ def continuation(
                        save_spacing_m=SAVE_SPACING_M, options=options)  # fmt: skip
     plan = plan_for_sets(config, cars, v)
     n_window = int(WINDOW_FRACTION * plan.n_saves)
-    if n_window < 16:
+    if n_window < MIN_WINDOW_SAMPLES:
         raise ConfigError(f"duration_s = {duration_s:g} s is too short for the decay test")
     models = jax.vmap(prepare)(stack_sets(cars))
     out = _continuation_jit(plan, n_window, models, ideal_track(plan.track_length_m),
