@@ -16,6 +16,8 @@ finished), compared in trajectory·simulated-second per wall-second:
   reference (matched accuracy); the fastest such (method, rtol) is the one timed.
 * ``loop``: a Python loop of single-track jitted :func:`railjax.solve.integrate.integrate` runs.
 * ``vmap``: one ``jit(vmap(integrate))`` over all the tracks on one device (no chunks, no sharding).
+* ``baseline``: the same sweep with the evaluation as it was before the throughput work
+  (:data:`BASELINE_OPTIONS`); ``baseline_ratio`` per speed is the sweep's rate over its rate.
 
 The baselines' tracks are made beforehand (the sweep synthesises its own inside the timing).
 Accuracy: the same configuration against :func:`railjax.solve.reference.simulate_adaptive` (Dopri8,
@@ -79,6 +81,10 @@ from railjax.solve.sweep import sweep
 RTOL_LADDER = (1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9)
 """solve_ivp tolerances, loosest first: the first one at matched accuracy is a method's fastest."""
 REFERENCE = dict(solver="dopri8", rtol=1e-10, atol=1e-12)
+BASELINE_OPTIONS = dict(elementary="library")
+"""The model options that give the evaluation as it was before the throughput work (issue of
+December 2026): ``baseline_ratio`` is the sweep's rate over the same sweep with these, in one
+run. Each later lever adds the option that turns it off here."""
 ELEMENTWISE = {
     "sine": jnp.sin,
     "cosine": jnp.cos,
@@ -453,9 +459,19 @@ def main(argv=None):
     vm_tracks = {k: jax.device_put(_take(tracks[k], slice(0, n)), dev0) for k in keys}
     loop_tracks = {k: [_take(tracks[k], i) for i in range(a.loop_seeds)] for k in keys}
 
-    def run_sweep(k, v):
-        res = sweep(params, speeds_kmh=[v], n_seeds=n, config=configs[k], chunk_size=a.chunk_size)
+    def run_sweep(k, v, config=None):
+        config = configs[k] if config is None else config
+        res = sweep(params, speeds_kmh=[v], n_seeds=n, config=config, chunk_size=a.chunk_size)
         return res.metrics
+
+    # The evaluation as it was before the throughput work (BASELINE_OPTIONS), same sweep.
+    baseline_configs = {
+        k: dataclasses.replace(c, options=dataclasses.replace(c.options, **BASELINE_OPTIONS))
+        for k, c in configs.items()
+    }
+
+    def run_baseline(k, v):
+        return run_sweep(k, v, baseline_configs[k])
 
     def run_loop(k, v):
         out = [single(plans[k], model, tr, jnp.asarray(v)) for tr in loop_tracks[k]]
@@ -465,7 +481,12 @@ def main(argv=None):
         speeds_b = jax.device_put(jnp.full(n, v), dev0)
         return jax.tree_util.tree_map(np.asarray, vmapped[k](model, vm_tracks[k], speeds_b))
 
-    variants = (("sweep", run_sweep), ("loop", run_loop), ("vmap", run_vmap))
+    variants = (
+        ("sweep", run_sweep),
+        ("baseline", run_baseline),
+        ("loop", run_loop),
+        ("vmap", run_vmap),
+    )
     first_call, sweep_first = {name: {} for name, _ in variants}, None
     for k, v in zip(keys, speeds, strict=True):  # one program per speed and variant
         for name, run in variants:
@@ -574,7 +595,7 @@ def main(argv=None):
     mat = np.random.default_rng(0).standard_normal((2, a.matmul_n, a.matmul_n))
 
     # --- timed repeats: repeat loop outside, variants inside ------------------------------------
-    walls = {name: {k: [] for k in keys} for name in ("sweep", "loop", "vmap", "scipy")}
+    walls = {name: {k: [] for k in keys} for name, _ in (*variants, ("scipy", None))}
     matmul = []
     for r in range(a.repeats):
         for k, v in zip(keys, speeds, strict=True):
@@ -594,6 +615,7 @@ def main(argv=None):
     # Trajectory·simulated-second per wall-second of each variant.
     work = {
         "sweep": {k: n * sim_s[k] for k in keys},
+        "baseline": {k: n * sim_s[k] for k in keys},
         "vmap": {k: n * sim_s[k] for k in keys},
         "loop": {k: a.loop_seeds * sim_s[k] for k in keys},
         "scipy": {k: scipy_setup[k]["span"] for k in keys},
@@ -601,7 +623,7 @@ def main(argv=None):
     thr = {name: {k: work[name][k] / med[name][k] for k in keys} for name in work}
     us_step = {
         name: {k: med[name][k] / (runs * steps[k]) * 1e6 for k in keys}
-        for name, runs in (("sweep", n), ("vmap", n), ("loop", a.loop_seeds))
+        for name, runs in (("sweep", n), ("baseline", n), ("vmap", n), ("loop", a.loop_seeds))
     }
 
     # --- vector-field cost: XLA's count under vmap of a batch, parameters as arguments ----------
@@ -623,6 +645,8 @@ def main(argv=None):
         "ratio_vs_scipy": ratio["scipy"],
         "ratio_vs_loop": ratio["loop"],
         "ratio_vs_vmap": ratio["vmap"],
+        "baseline_ratio": ratio["baseline"],
+        "baseline_options": BASELINE_OPTIONS,
         "traj_sim_s_per_s": thr["sweep"],
         "us_per_traj_step": us_step["sweep"][top],
         "accuracy_rel_err": accuracy_rel_err,
@@ -715,7 +739,7 @@ def _table(o, keys, out):
     )
     p("| variant | km/h | step m | run s | traj·sim-s/s | µs/traj-step | sweep ÷ variant |")
     p("|---|---|---|---|---|---|---|")
-    for name in ("sweep", "vmap", "loop", "scipy"):
+    for name in ("sweep", "baseline", "vmap", "loop", "scipy"):
         for k in keys:
             us = o["us_per_traj_step_all"].get(name, {}).get(k)
             thr = o["traj_sim_s_per_s_all"][name][k]

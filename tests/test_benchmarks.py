@@ -33,7 +33,8 @@ def test_throughput_script_runs(capsys):
          "--no-chunk-memory", "--json"]
     )  # fmt: skip
     out = json.loads(capsys.readouterr().out)  # exactly one JSON object on stdout
-    for key in ("ratio_vs_scipy", "ratio_vs_loop", "ratio_vs_vmap", "traj_sim_s_per_s"):
+    for key in ("ratio_vs_scipy", "ratio_vs_loop", "ratio_vs_vmap", "baseline_ratio",
+                "traj_sim_s_per_s"):  # fmt: skip
         assert set(out[key]) == {"200"} and math.isfinite(out[key]["200"]) and out[key]["200"] > 0
     for key in (
         "us_per_traj_step",

@@ -465,6 +465,7 @@ def test_flange_roll_sign(params, patch):
         flange_roll_sign="upside",
         normal_load_passes=1,
         lateral_creep_over_cos=False,
+        elementary="arithmetic",
     )
     with pytest.raises(ValueError, match="flange_roll_sign"):
         z = jnp.zeros(4)

@@ -37,6 +37,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
+from railjax.model import elementary
 from railjax.model.creep import AbstractCreepLaw, ContactPatch
 from railjax.model.fusion import materialise
 from railjax.model.params import static_wheel_load
@@ -91,8 +92,13 @@ def contact_geometry(params, u) -> ContactGeometry:
     )
 
 
-def _sin_cos(gamma):
-    """``(sin(gamma), cos(gamma))``, computed once per evaluation (:func:`materialise`)."""
+def _sin_cos(gamma, options):
+    """``(sin(gamma), cos(gamma))`` once per evaluation (:func:`materialise`).
+
+    Evaluated as ``options.elementary`` says (:mod:`railjax.model.elementary`).
+    """
+    if options.elementary == "arithmetic":
+        return materialise(*elementary.sin_cos(gamma))
     return materialise(jnp.sin(gamma), jnp.cos(gamma))
 
 
@@ -147,7 +153,7 @@ def creepages(params, u, du, dy_w, yaw_w, dyaw_w, spin_w, speed, options, *, sin
     xi_y = (dy_w + c.r0 * droll_w) / speed - yaw_w
     xi_y = jnp.broadcast_to(xi_y, xi_x.shape)
     if sin_cos_gamma is None:
-        sin_cos_gamma = (jnp.sin(geo.gamma), jnp.cos(geo.gamma))
+        sin_cos_gamma = _sin_cos(geo.gamma, options)
     sin_g, cos_g = sin_cos_gamma
     if options.lateral_creep_over_cos:
         xi_y = xi_y / cos_g
@@ -451,7 +457,7 @@ def wheelset_forces(
     if params.wheel_rail is None:
         gamma = contact_geometry(params, u).gamma
         roll_rate = wheelset_roll_rate(params, u, du)
-        sin_cos = _sin_cos(gamma)  # once per evaluation: creepages, loads, resolution
+        sin_cos = _sin_cos(gamma, options)  # once per evaluation: creepages, loads, resolution
         xi_x, xi_y, spin = creepages(
             params, u, du, dy_w, yaw_w, dyaw_w, spin_w, speed, options, sin_cos_gamma=sin_cos
         )

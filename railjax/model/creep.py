@@ -56,6 +56,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from railjax.model import elementary as elementary_fns
 from railjax.model.interp import hermite_uniform
 from railjax.model.params import static_wheel_load
 
@@ -337,17 +338,23 @@ def contact_patch(params) -> ContactPatch:
     return ContactPatch(a0=a0, b0=b0, c11=c11, c22=c22, c23=c23, shear_modulus=shear, q0=q0)
 
 
-def semi_axes(patch: ContactPatch, normal_load):
+def _cube_root(x, elementary: str):
+    """``x^(1/3)`` of positive ``x``: :func:`railjax.model.elementary.cbrt_positive` or XLA's."""
+    return elementary_fns.cbrt_positive(x) if elementary == "arithmetic" else jnp.cbrt(x)
+
+
+def semi_axes(patch: ContactPatch, normal_load, elementary: str = "arithmetic"):
     """Semi-axes ``(a, b)`` [m] at normal load N [N] (...): ``a0, b0`` times ``(N/Q0)^(1/3)``.
 
     Loads below ``1e-6 Q0`` (a lifting wheel) are floored there, so the patch never vanishes.
+    ``elementary``: how the cube root is evaluated (:class:`railjax.model.options.ModelOptions`).
     """
     load = jnp.maximum(normal_load, _MIN_LOAD_FRACTION * patch.q0)
-    scale = jnp.cbrt(load / patch.q0)
+    scale = _cube_root(load / patch.q0, elementary)
     return patch.a0 * scale, patch.b0 * scale
 
 
-def creep_coefficients(patch: ContactPatch, normal_load):
+def creep_coefficients(patch: ContactPatch, normal_load, elementary: str = "arithmetic"):
     """Linear Kalker creep coefficients ``(f11, f22, f23)`` at normal load N.
 
     See docs/contact.md §4, step 6.
@@ -355,12 +362,13 @@ def creep_coefficients(patch: ContactPatch, normal_load):
     Args:
         patch: :class:`ContactPatch`.
         normal_load: (...) normal load [N].
+        elementary: how the cube root is evaluated (``ModelOptions.elementary``).
 
     Returns:
         f11 [N], f22 [N], f23 [N m], each (...): ``f11 = G a b c11``, ``f22 = G a b c22``,
         ``f23 = G (a b)^(3/2) c23`` with a, b scaled by ``(N/Q0)^(1/3)``.
     """
-    a, b = semi_axes(patch, normal_load)
+    a, b = semi_axes(patch, normal_load, elementary)
     gab = patch.shear_modulus * a * b
     return gab * patch.c11, gab * patch.c22, gab * jnp.sqrt(a * b) * patch.c23
 
@@ -390,9 +398,10 @@ class AbstractCreepLaw(abc.ABC):
 
 
 def _stateless(cls):
-    """Frozen, hashable, field-less dataclass registered as an (empty) pytree."""
+    """Frozen, hashable dataclass registered as a pytree without leaves (its fields are static)."""
     cls = dataclasses.dataclass(frozen=True)(cls)
-    return jax.tree_util.register_dataclass(cls, data_fields=[], meta_fields=[])
+    static = [f.name for f in dataclasses.fields(cls)]
+    return jax.tree_util.register_dataclass(cls, data_fields=[], meta_fields=static)
 
 
 @final
@@ -403,12 +412,16 @@ class LinearKalker(AbstractCreepLaw):
     The coefficients use semi-axes scaled with ``(N/Q0)^(1/3)``, so the forces grow as
     ``N^(2/3)`` (``f23`` as ``N``). No saturation: valid at small creepage only.
 
+    ``elementary``: how the cube root is evaluated (``ModelOptions.elementary``).
+
     References:
         Kalker (1990); docs/contact.md §4 step 6.
     """
 
+    elementary: str = "arithmetic"
+
     def forces(self, patch, normal_load, xi_x, xi_y, spin, speed, params):  # noqa: D102
-        f11, f22, f23 = creep_coefficients(patch, normal_load)
+        f11, f22, f23 = creep_coefficients(patch, normal_load, self.elementary)
         return -f11 * xi_x, -f22 * xi_y - f23 * spin
 
 
@@ -456,7 +469,8 @@ def spin_corrected_lateral_creepage(xi_y, spin, a):
     return _smooth_max(xi_y * xi_y, shifted * shifted, _ETA_RULE)
 
 
-def _translational_impl(gpiab, c11, c22, n_mu, k_a, k_s, xi_x, xi_y, xi_c, *, directional):
+def _translational_impl(gpiab, c11, c22, n_mu, k_a, k_s, xi_x, xi_y, xi_c, *, directional,
+                        arctan=jnp.arctan):  # fmt: skip
     """Polach steps 2-5 for the translational forces: ``(Tx, F xi_y / xi_C)`` [N].
 
     ``gpiab = G pi a b`` [N]; ``n_mu = N mu`` [N]; the other arguments as in
@@ -474,7 +488,7 @@ def _translational_impl(gpiab, c11, c22, n_mu, k_a, k_s, xi_x, xi_y, xi_c, *, di
         # Steps 3-4: eps = G pi a b C_jj xi_C / (4 N mu), F = (2 N mu / pi) [...].
         eps = gpiab * c * xi_c / (4.0 * n_mu)
         ka_eps = k_a * eps
-        return (2.0 * n_mu / jnp.pi) * (ka_eps / (1.0 + ka_eps**2) + jnp.arctan(k_s * eps))
+        return (2.0 * n_mu / jnp.pi) * (ka_eps / (1.0 + ka_eps**2) + arctan(k_s * eps))
 
     if directional:
         at_zero = xi_x * xi_x + xi_y * xi_y == 0.0
@@ -511,6 +525,19 @@ def _translational_jvp(primals, tangents):
     return jax.jvp(functools.partial(_translational_impl, directional=True), primals, tangents)
 
 
+@jax.custom_jvp
+def _translational_arithmetic(gpiab, c11, c22, n_mu, k_a, k_s, xi_x, xi_y, xi_c):
+    """:func:`_translational` with :func:`railjax.model.elementary.arctan`."""
+    return _translational_impl(gpiab, c11, c22, n_mu, k_a, k_s, xi_x, xi_y, xi_c,
+                               directional=False, arctan=elementary_fns.arctan)  # fmt: skip
+
+
+@_translational_arithmetic.defjvp
+def _translational_arithmetic_jvp(primals, tangents):
+    impl = functools.partial(_translational_impl, directional=True, arctan=elementary_fns.arctan)
+    return jax.jvp(impl, primals, tangents)
+
+
 @final
 @_stateless
 class Polach(AbstractCreepLaw):
@@ -541,17 +568,22 @@ class Polach(AbstractCreepLaw):
     ``mu0 = params.contact.mu``, ``A, B, k_A, k_S = params.contact.polach_A, polach_B,
     polach_kA, polach_kS``.
 
+    ``elementary``: how the cube root and the arctangent are evaluated
+    (``ModelOptions.elementary``; :mod:`railjax.model.elementary`).
+
     References:
         Polach, Vehicle System Dynamics Suppl. 33 (1999) 728-739;
         Polach, Wear 258 (2005) 992-1000; docs/contact.md §4.
     """
+
+    elementary: str = "arithmetic"
 
     def forces(self, patch, normal_load, xi_x, xi_y, spin, speed, params):  # noqa: D102
         c = params.contact
         load = jnp.maximum(normal_load, _MIN_LOAD_FRACTION * patch.q0)
         # The semi-axes of semi_axes(patch, load), with their common scale kept: a / b and
         # sqrt(a b) / scale are those of the static patch (parameter-only, once per patch).
-        scale = jnp.cbrt(load / patch.q0)
+        scale = _cube_root(load / patch.q0, self.elementary)
         a, b = patch.a0 * scale, patch.b0 * scale
         sqrt_ab = jnp.sqrt(patch.a0 * patch.b0) * scale
         g = patch.shear_modulus
@@ -565,7 +597,10 @@ class Polach(AbstractCreepLaw):
         n_mu = load * mu
         # Steps 2-5, translational part: C_jj, eps, F and (Tx, F xi_y / xi_C), with the
         # directional tangent at xi = 0 (see _translational).
-        tx, ty_translational = _translational(
+        translational = (
+            _translational_arithmetic if self.elementary == "arithmetic" else _translational
+        )
+        tx, ty_translational = translational(
             *jnp.broadcast_arrays(
                 g * jnp.pi * a * b,
                 patch.c11,
@@ -604,7 +639,7 @@ def creep_law(options) -> AbstractCreepLaw:
     """
     name = options.creep_law
     if name == "polach":
-        return Polach()
+        return Polach(elementary=options.elementary)
     if name == "kalker":
-        return LinearKalker()
+        return LinearKalker(elementary=options.elementary)
     raise ValueError(f"creep_law must be 'polach' or 'kalker', got {name!r}")

@@ -12,6 +12,7 @@ from railjax.common.errors import ConfigError
 
 CreepLawName = Literal["polach", "kalker"]
 FlangeName = Literal["exact", "smooth"]
+ElementaryName = Literal["arithmetic", "library"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -28,6 +29,10 @@ class ModelOptions:
             as printed in the paper's eq. (14)).
         normal_load_passes: fixed-point passes of the coupled creep-force/normal-load solve.
         lateral_creep_over_cos: divide the lateral creepage by cos(gamma) (docs/contact.md §2).
+        elementary: how the contact stage evaluates sine, cosine, arctangent and cube root:
+            ``"arithmetic"`` (:mod:`railjax.model.elementary`: polynomials and Halley steps in
+            the vector units, within 3 ulp) or ``"library"`` (XLA's element-by-element calls;
+            the same values to rounding, the baseline of ``benchmarks/throughput.py``).
 
     Example:
         >>> opts = ModelOptions(creep_law="kalker", flange="smooth")
@@ -44,6 +49,7 @@ class ModelOptions:
     flange_roll_sign: Literal["consistent", "printed"] = "consistent"
     normal_load_passes: int = 2
     lateral_creep_over_cos: bool = False
+    elementary: ElementaryName = "arithmetic"
 
     def __post_init__(self):
         if self.creep_law not in ("polach", "kalker"):
@@ -52,6 +58,10 @@ class ModelOptions:
             raise ValueError(f"flange must be 'exact' or 'smooth', got {self.flange!r}")
         if self.flange_roll_sign not in ("consistent", "printed"):
             raise ValueError("flange_roll_sign must be 'consistent' or 'printed'")
+        if self.elementary not in ("arithmetic", "library"):
+            raise ValueError(
+                f"elementary must be 'arithmetic' or 'library', got {self.elementary!r}"
+            )
         if not (isinstance(self.normal_load_passes, int) and self.normal_load_passes >= 0):
             raise ValueError("normal_load_passes must be a non-negative integer")
 
