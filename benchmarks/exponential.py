@@ -4,7 +4,9 @@ For each speed, QN2 tracks (200 km/h class): the worst relative error of the max
 accelerations (3 points, ``--accuracy-seeds`` tracks) against an adaptive Dopri8 reference
 (rtol 1e-10) for RK4 at its default step and for ETDRK4 at ``--step-m``; then the throughput of
 ``jit(vmap(integrate))`` over ``--batch`` members on one device, both integrators interleaved in
-one process (median of ``--repeats``, compilation timed separately).
+one process (median of ``--repeats``, compilation timed separately). ``etdrk4_shared`` is ETDRK4
+with one set of operators for the whole batch (members of one speed and parameter set, as a
+sweep's chunks run them: :func:`railjax.solve.integrate.member_operators`).
 
     python benchmarks/exponential.py [--speeds-kmh 100 140 200] [--json]
 """
@@ -25,7 +27,7 @@ from railjax.common.units import kmh_to_ms
 from railjax.model.dynamics import prepare
 from railjax.model.spectrum import quality_sigma
 from railjax.model.track import sample_alignment
-from railjax.solve.integrate import integrate
+from railjax.solve.integrate import integrate, member_operators
 from railjax.solve.plan import RunConfig, make_plan
 from railjax.solve.reference import simulate_adaptive
 from railjax.solve.simulate import simulate
@@ -79,7 +81,16 @@ def throughput(params, v, variants, a):
             params,
             v,
         )
-        f = jax.jit(jax.vmap(lambda tr, s, plan=plan: integrate(plan, model, tr, s)[0].acc_rms))
+        if name == "etdrk4_shared":  # one set of operators for the batch, as sweep's chunks
+
+            def f(tracks, speeds, plan=plan):
+                ops = member_operators(plan, model, speeds[0])
+                run = jax.vmap(lambda tr, s: integrate(plan, model, tr, s, operators=ops))
+                return run(tracks, speeds)[0].acc_rms
+
+            f = jax.jit(f)
+        else:
+            f = jax.jit(jax.vmap(lambda tr, s, plan=plan: integrate(plan, model, tr, s)[0].acc_rms))
         t0 = time.perf_counter()
         jax.block_until_ready(f(tracks, speeds))
         fns[name] = (f, plan, time.perf_counter() - t0)
@@ -125,20 +136,25 @@ def main(argv=None):
     for v in a.speeds_kmh:
         variants = [("rk4", "rk4", default_step_m(params, v)), ("etdrk4", "etdrk4", a.step_m)]
         err = accuracy(params, v, variants, a) if a.accuracy_seeds else {}
-        thr = throughput(params, v, variants, a)
+        err["etdrk4_shared"] = err.get("etdrk4", float("nan"))  # the same steps, to rounding
+        thr = throughput(params, v, [*variants, ("etdrk4_shared", "etdrk4", a.step_m)], a)
         for name in thr:
             thr[name]["accuracy_rel_err"] = err.get(name, float("nan"))
         thr["speedup"] = thr["rk4"]["wall_s"] / thr["etdrk4"]["wall_s"]
+        thr["speedup_shared"] = thr["rk4"]["wall_s"] / thr["etdrk4_shared"]["wall_s"]
         result["speeds"][f"{v:g}"] = thr
         if not a.json:
-            for name in ("rk4", "etdrk4"):
+            for name in ("rk4", "etdrk4", "etdrk4_shared"):
                 r = thr[name]
                 print(
                     f"| {v:g} | {name} | {r['step_m']:g} | {r['n_steps']} | "
                     f"{r['accuracy_rel_err']:.1e} | {r['traj_sim_s_per_s']:.0f} | "
                     f"{r['us_per_traj_step']:.2f} | {r['compile_s']:.1f} |"
                 )
-            print(f"speed-up of etdrk4 at {v:g} km/h: {thr['speedup']:.2f}")
+            print(
+                f"speed-up of etdrk4 at {v:g} km/h: {thr['speedup']:.2f} "
+                f"(operators shared by the batch: {thr['speedup_shared']:.2f})"
+            )
     if a.json:
         print(json.dumps(result))
 

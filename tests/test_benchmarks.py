@@ -199,8 +199,9 @@ def test_exponential_script_runs(capsys):
     out = json.loads(capsys.readouterr().out)  # exactly one JSON object on stdout
     run = out["speeds"]["150"]
     assert run["etdrk4"]["step_m"] == 0.25 and run["rk4"]["step_m"] == 0.125
-    for name in ("rk4", "etdrk4"):
+    for name in ("rk4", "etdrk4", "etdrk4_shared"):
         assert math.isfinite(run[name]["accuracy_rel_err"]) and run[name]["wall_s"] > 0
+    assert run["speedup_shared"] > 0
 
 
 def test_compile_mode_script_runs(capsys):

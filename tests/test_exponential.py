@@ -18,6 +18,7 @@ from railjax.model.linearise import jacobian_si
 from railjax.model.options import ModelOptions
 from railjax.model.spectrum import quality_sigma
 from railjax.model.track import sample_alignment
+from railjax.model.trackspec import TrackSpec
 from railjax.solve.integrate import exponential_operators, integrate
 from railjax.solve.plan import RunConfig, make_plan
 from railjax.solve.reference import simulate_adaptive
@@ -91,6 +92,24 @@ def test_vmap_equals_the_loop(params):
         single, _ = run(plan, model, tr, speeds[i])
         np.testing.assert_allclose(batched.acc_rms[i], single.acc_rms, rtol=1e-11)
         np.testing.assert_allclose(batched.u_max[i], single.u_max, rtol=1e-11)
+
+
+def test_members_of_one_speed_share_the_operators_and_get_their_own_results(params):
+    """The sweep's chunk makes the operators once for members of one speed (shared_speed): the
+    results are each member's own run with operators made per member."""
+    from railjax.solve.simulate import sweep_chunk
+
+    config = RunConfig(length_m=30.0, lead_in_m=25.0, integrator="etdrk4")
+    plan = make_plan(config, params, 120.0)
+    spec, model = TrackSpec(taper_m=5.0), prepare(params)
+    seeds, sigmas, speeds = jnp.array([3, 4]), jnp.full(2, 1.5e-3), jnp.full(2, 120.0)
+    shared, _ = sweep_chunk(plan, spec, model, seeds, sigmas, speeds, shared_speed=True)
+    run = jax.jit(integrate, static_argnames="plan")
+    for i in range(2):
+        track = spec.sample(jax.random.key(seeds[i]), sigmas[i], plan.track_length_m)
+        single, _ = run(plan, model, track, speeds[i])
+        np.testing.assert_allclose(shared.acc_rms[i], single.acc_rms, rtol=1e-12)
+        np.testing.assert_allclose(shared.u_max[i], single.u_max, rtol=1e-12)
 
 
 def test_gradient_matches_central_differences(params):

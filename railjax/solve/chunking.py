@@ -96,13 +96,22 @@ def run_chunks(
             return shard_batch((jax.tree_util.tree_map(lambda a, i=pick: a[i], model), args), chunk)
         return model, shard_batch(args, chunk)
 
+    def one_speed(start):
+        # Members of one speed and one model share the exponential integrator's operators (a
+        # static flag: only where it changes the program, so RK4 chunks compile once).
+        if per_set or plan.integrator != "etdrk4":
+            return False
+        speeds = flat[3][np.minimum(np.arange(start, start + chunk), total - 1)]
+        return bool(np.all(speeds == speeds[0]))
+
     with progress_bar(progress, total=total, unit="run", desc="sweep") as bar:
         for k, start in enumerate(range(0, total, chunk)):
             n_real = min(chunk, total - start)
             leaves = None if store is None else store.load(first_chunk + k)
             if leaves is None:
                 m, args = chunk_args(start)
-                res = jax.tree_util.tree_map(np.asarray, sweep_chunk(plan, spec, m, *args))
+                res = sweep_chunk(plan, spec, m, *args, shared_speed=one_speed(start))
+                res = jax.tree_util.tree_map(np.asarray, res)
                 leaves, treedef = jax.tree_util.tree_flatten(
                     jax.tree_util.tree_map(lambda a, n=n_real: a[:n], res)
                 )

@@ -325,7 +325,23 @@ def _assessor(plan: RunPlan, dt, hunting_hz) -> Assessor | None:
 _evaluate_once = jax.jit(evaluate_model, static_argnames="options")
 
 
-def _step_function(plan: RunPlan, model: PreparedModel, track: Track, speed, assessor):
+def member_operators(plan: RunPlan, model: PreparedModel, speed_kmh):
+    """The exponential operators an ``"etdrk4"`` run of ``model`` at ``speed_kmh`` steps with.
+
+    The Jacobian at the centred state on straight track (its stiff creep 'dampings' ~ C /
+    speed) and its ``phi``-functions at the plan's step (:func:`exponential_operators`). Made
+    once per parameter set and speed: members that share both can share them
+    (:func:`integrate`'s ``operators``), and then each step's products with them are one matrix
+    product over the batch rather than one matrix-vector product per member.
+    """
+    from railjax.model.linearise import jacobian_si
+
+    speed = kmh_to_ms(jnp.asarray(speed_kmh, dtype=jnp.float64))
+    return exponential_operators(jacobian_si(model, speed, plan.options), plan.step_m / speed)
+
+
+def _step_function(plan: RunPlan, model: PreparedModel, track: Track, speed, assessor,
+                   operators=None):  # fmt: skip
     """``(carry, k) -> (carry, outputs at step k)``: one RK4 step plus the metric updates."""
     p = model.params
     dt = plan.step_m / speed
@@ -340,10 +356,11 @@ def _step_function(plan: RunPlan, model: PreparedModel, track: Track, speed, ass
     else:
         # Linear part: the Jacobian at the centred state on straight track for this member's
         # parameters and speed (its stiff creep 'dampings' ~ C / speed), once before the loop.
-        from railjax.model.linearise import jacobian_si
+        if operators is None:
+            from railjax.model.linearise import jacobian_si
 
-        lin = jacobian_si(model, speed, plan.options)
-        ops = exponential_operators(lin, dt)
+            operators = exponential_operators(jacobian_si(model, speed, plan.options), dt)
+        ops = operators
 
         def step(f, t, y, h):
             return etdrk4_step(f, ops, t, y, h)
@@ -424,8 +441,9 @@ def _segment_function(plan: RunPlan, one_step, first_out):
 
 
 def integrate(
-    plan: RunPlan, model: PreparedModel, track: Track, speed_kmh, y0=None, hunting_hz=None
-):
+    plan: RunPlan, model: PreparedModel, track: Track, speed_kmh, y0=None, hunting_hz=None,
+    operators=None,
+):  # fmt: skip
     """Integrate one member over ``plan``; pure and transformable (jit, vmap, grad, jvp).
 
     Args:
@@ -437,6 +455,9 @@ def integrate(
         y0: (38,) initial state; default centred at rest.
         hunting_hz: centre of the instability band [Hz] when ``plan.assess`` (traced; e.g.
             :func:`railjax.analysis.modes.hunting_frequency`); ``None``: no instability rms (NaN).
+        operators: for ``plan.integrator == "etdrk4"``, :func:`member_operators` of this
+            ``model`` and ``speed_kmh``, made once for members that share them; ``None``:
+            made here.
 
     Returns:
         ``(Metrics, Series | None)``; series only when ``plan.save``; ``Metrics.assessment``
@@ -463,7 +484,7 @@ def integrate(
     y0 = jnp.zeros(cv.N_STATE) if y0 is None else jnp.asarray(y0, dtype=jnp.float64)
     f_h = jnp.asarray(jnp.nan if hunting_hz is None else hunting_hz, dtype=jnp.float64)
     assessor = _assessor(plan, plan.step_m / speed, f_h)
-    one_step = _step_function(plan, model, track, speed, assessor)
+    one_step = _step_function(plan, model, track, speed, assessor, operators)
     start = _zero_accumulator()
     if assessor is not None:
         start["assess"] = assessor.init()

@@ -34,6 +34,7 @@ from railjax.solve.integrate import (
     Metrics,
     Series,
     integrate,
+    member_operators,
 )
 from railjax.solve.plan import (
     RunConfig,
@@ -279,6 +280,7 @@ def sweep_members(
     sigmas_m: jax.Array,
     speeds_kmh: jax.Array,
     hunting_hz: jax.Array | None = None,
+    shared_speed: bool = False,
 ) -> tuple[Metrics, Series | None]:
     """A batch of members, pure: track ``seeds[i]`` at ``sigmas_m[i]``, run at ``speeds_kmh[i]``.
 
@@ -296,6 +298,12 @@ def sweep_members(
         speeds_kmh: (B,) speeds [km/h].
         hunting_hz: (B,) instability band centres [Hz] when ``plan.assess``; ``None``: NaN
             (no instability rms).
+        shared_speed: static; the caller's promise that every member runs at
+            ``speeds_kmh[0]``. With one shared ``model`` and ``plan.integrator == "etdrk4"``,
+            the exponential operators are then made once for the batch
+            (:func:`railjax.solve.integrate.member_operators`), and each step applies them as
+            one matrix product over the members: 0.58 s against 0.76 s for 64 members x 400 m
+            at 100 km/h on one core (benchmarks/README.md, ``exponential.py``).
 
     Returns:
         ``(Metrics, Series | None)`` with a leading batch axis ``B``.
@@ -307,14 +315,18 @@ def sweep_members(
     if hunting_hz is None:
         hunting_hz = jnp.full(jnp.shape(speeds_kmh), jnp.nan)
 
+    operators = None
+    if shared_speed and model_axis is None and plan.integrator == "etdrk4":
+        operators = member_operators(plan, model, speeds_kmh[0])
+
     def member(model, seed, sigma, speed_kmh, f_h):
         track = spec.sample(jax.random.key(seed), sigma, length)
-        return integrate(plan, model, track, speed_kmh, hunting_hz=f_h)
+        return integrate(plan, model, track, speed_kmh, hunting_hz=f_h, operators=operators)
 
     return jax.vmap(member, in_axes=(model_axis, 0, 0, 0, 0))(
         model, seeds, sigmas_m, speeds_kmh, hunting_hz
     )
 
 
-sweep_chunk = jax.jit(sweep_members, static_argnames=("plan", "spec"))
+sweep_chunk = jax.jit(sweep_members, static_argnames=("plan", "spec", "shared_speed"))
 """``jax.jit`` of :func:`sweep_members`: the compiled chunk every :func:`sweep` runs."""
