@@ -93,12 +93,15 @@ def contact_geometry(params, u) -> ContactGeometry:
 
 
 def _sin_cos(gamma, options):
-    """``(sin(gamma), cos(gamma))`` once per evaluation (:func:`materialise`).
+    """``(sin(gamma), cos(gamma))`` by ``options.elementary`` (:mod:`railjax.model.elementary`).
 
-    Evaluated as ``options.elementary`` says (:mod:`railjax.model.elementary`).
+    The library calls are made once per evaluation (:func:`materialise`). The arithmetic forms
+    are left to XLA, which copies their few dozen operations into each fusion that uses them:
+    that costs less than the fusion boundary ``materialise`` adds (a 64-member sweep at 200 km/h,
+    0.23-0.25 s against 0.26-0.28 s, medians of 7).
     """
     if options.elementary == "arithmetic":
-        return materialise(*elementary.sin_cos(gamma))
+        return elementary.sin_cos(gamma)
     return materialise(jnp.sin(gamma), jnp.cos(gamma))
 
 
