@@ -7,20 +7,19 @@ import pytest
 from jax.test_util import check_grads
 
 import railjax
-from railjax.model import creep
+from railjax.model import creep, hertz
 from railjax.model.creep import (
     LinearKalker,
     Polach,
     contact_patch,
     creep_coefficients,
     creep_law,
-    hertz_m_n,
-    hertz_semi_axes,
     kalker_coefficients,
     polach_k_m_printed,
     semi_axes,
     spin_corrected_lateral_creepage,
 )
+from railjax.model.hertz import hertz_m_n, hertz_semi_axes
 
 
 # ---------------------------------------------------------------------------------------------
@@ -98,7 +97,7 @@ def test_hertz_n_at_10_degrees_is_self_consistent():
     # b/a, which at cos(theta) = cos(10 deg) is g = 0.04704 (Johnson eq. 4.39, via scipy).
     g, _, n_exact = _hertz_exact(10.0)
     # railjax's AGM elliptic integrals give back cos(10 deg) at that g: measured 2.3e-16.
-    cos_theta, _, _ = creep._hertz_of_ratio_np(np.array([g]))
+    cos_theta, _, _ = hertz._hertz_of_ratio_np(np.array([g]))
     assert cos_theta[0] == pytest.approx(np.cos(np.radians(10.0)), rel=2e-15)
     m, n = hertz_m_n(10.0)
     # 10 deg is a table node: measured 3.1e-15 (n/m) and 1.1e-15 (n), round-off of the table.
@@ -114,7 +113,7 @@ def test_hertz_curvature_ratio_by_direct_integration():
     from scipy import integrate
 
     g = 0.6
-    cos_theta, _, _ = creep._hertz_of_ratio_np(np.array([g]))
+    cos_theta, _, _ = hertz._hertz_of_ratio_np(np.array([g]))
 
     def disp(x0, y0):
         def inner(phi):

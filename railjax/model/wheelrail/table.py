@@ -134,7 +134,8 @@ def _hertz_kalker(cols, q0_n, young, poisson):
     import jax.numpy as jnp
 
     from railjax.common.precision import require_float64
-    from railjax.model.creep import hertz_semi_axes, kalker_coefficients
+    from railjax.model.creep import kalker_coefficients
+    from railjax.model.hertz import hertz_semi_axes
 
     require_float64()
     cos_g = np.cos(cols["gamma"])
