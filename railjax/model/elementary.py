@@ -1,10 +1,11 @@
 """Sine, cosine, arctangent and cube root of the contact stage as arithmetic only.
 
-XLA's CPU backend evaluates float64 ``sin``, ``cos``, ``atan2`` and ``cbrt`` one element at a
-time (4-11 ns per element on the development machine; benchmarks/README.md, ``throughput.py``
-profile), while multiplications, additions and divisions run in the vector units. These forms use
-only the latter, to within a few units in the last place (the bounds are stated per function and
-checked in tests/test_elementary.py against numpy), with their exact derivatives as custom JVPs.
+On XLA's CPU backend the float64 ``sin``, ``cos``, ``atan`` and ``cbrt`` cost 8-14 ns per
+element on the development machine, where multiplications, additions and divisions run in the
+vector units at well under 1 ns (benchmarks/README.md, ``throughput.py``). These forms use only
+the latter (1-3 ns per element), to within a few units in the last place (the bounds are
+stated per function and checked in tests/test_elementary.py against numpy); the arctangent and
+the cube root carry their exact derivatives as custom JVPs.
 They replace the library calls in the model's contact and creep stages when
 ``ModelOptions.elementary == "arithmetic"`` (the default); ``"library"`` keeps the calls (the
 baseline of ``benchmarks/throughput.py``).
@@ -22,8 +23,8 @@ import jax.numpy as jnp
 
 _SIN_TERMS = tuple((-1.0) ** k / math.factorial(2 * k + 1) for k in range(9))
 _COS_TERMS = tuple((-1.0) ** k / math.factorial(2 * k) for k in range(10))
-# pi/2 in two parts (Cody-Waite): the high part has 33 significant bits, so k * _HALF_PI_HIGH
-# is exact for |k| < 2^20 and the reduction loses nothing below |x| ~ 1.6e6 rad.
+# pi/2 in two parts (Cody-Waite): the high part has 32 significant bits, so k * _HALF_PI_HIGH
+# is exact for |k| < 2^21 and the reduction loses nothing below |x| ~ 1.6e6 rad.
 _HALF_PI_HIGH = 1.5707963267341256
 _HALF_PI_LOW = 6.077100506506192e-11  # pi/2 - _HALF_PI_HIGH, from pi/2 to 40 digits
 
