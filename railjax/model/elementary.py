@@ -4,8 +4,8 @@ On XLA's CPU backend the float64 ``sin``, ``cos``, ``atan`` and ``cbrt`` cost 8-
 element on the development machine, where multiplications, additions and divisions run in the
 vector units at well under 1 ns (benchmarks/README.md, ``throughput.py``). These forms use only
 the latter (1-3 ns per element), to within a few units in the last place (the bounds are
-stated per function and checked in tests/test_elementary.py against numpy); the arctangent and
-the cube root carry their exact derivatives as custom JVPs.
+stated per function and checked in tests/test_elementary.py against numpy), each with its exact
+derivative as a custom JVP.
 They replace the library calls in the model's contact and creep stages when
 ``ModelOptions.elementary == "arithmetic"`` (the default); ``"library"`` keeps the calls (the
 baseline of ``benchmarks/throughput.py``).
@@ -37,6 +37,7 @@ def _horner(coefficients, z):
     return acc
 
 
+@jax.custom_jvp
 def sin_cos(x):
     """``(sin x, cos x)`` [1] of ``x`` [rad], arithmetic only (2 ulp, 1.2e-16 absolute; tests).
 
@@ -54,6 +55,15 @@ def sin_cos(x):
     sin_x = jnp.where(swap, c, s) * jnp.where(quadrant >= 2.0, -1.0, 1.0)
     cos_x = jnp.where(swap, s, c) * jnp.where((quadrant == 1.0) | (quadrant == 2.0), -1.0, 1.0)
     return sin_x, cos_x
+
+
+@sin_cos.defjvp
+def _sin_cos_jvp(primals, tangents):
+    # The exact derivatives from the values: differentiating the polynomials and the quadrant
+    # selection instead doubled the operations of every tangent (forward-mode gradients).
+    (x,), (dx,) = primals, tangents
+    s, c = sin_cos(x)
+    return (s, c), (c * dx, -s * dx)
 
 
 _ATAN_TERMS = tuple((-1.0) ** (j + 1) / (2 * j + 3) for j in range(17))
