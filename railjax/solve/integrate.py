@@ -334,9 +334,13 @@ def member_operators(plan: RunPlan, model: PreparedModel, speed_kmh):
     (:func:`integrate`'s ``operators``), and then each step's products with them are one matrix
     product over the batch rather than one matrix-vector product per member.
     """
+    return _operators_si(plan, model, kmh_to_ms(jnp.asarray(speed_kmh, dtype=jnp.float64)))
+
+
+def _operators_si(plan: RunPlan, model: PreparedModel, speed):
+    """:func:`member_operators` at ``speed`` [m/s]."""
     from railjax.model.linearise import jacobian_si
 
-    speed = kmh_to_ms(jnp.asarray(speed_kmh, dtype=jnp.float64))
     return exponential_operators(jacobian_si(model, speed, plan.options), plan.step_m / speed)
 
 
@@ -356,11 +360,7 @@ def _step_function(plan: RunPlan, model: PreparedModel, track: Track, speed, ass
     else:
         # Linear part: the Jacobian at the centred state on straight track for this member's
         # parameters and speed (its stiff creep 'dampings' ~ C / speed), once before the loop.
-        if operators is None:
-            from railjax.model.linearise import jacobian_si
-
-            operators = exponential_operators(jacobian_si(model, speed, plan.options), dt)
-        ops = operators
+        ops = _operators_si(plan, model, speed) if operators is None else operators
 
         def step(f, t, y, h):
             return etdrk4_step(f, ops, t, y, h)
