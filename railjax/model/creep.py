@@ -31,7 +31,7 @@ spin-corrected lateral creepage rule, step 1) is rounded over ``_ETA_RULE`` (see
 :func:`spin_corrected_lateral_creepage`). Polach's ``C_jj`` depends on the direction of
 ``(xi_x, xi_y)`` and has no limit at ``xi_x = xi_y = 0`` (the centred wheelset, where the static
 spin still makes ``xi_C > 0``): there the law's JVP gives each creep slope its one-sided limit
-along its own creepage (see :func:`_translational`); values are those of the printed law.
+along its own creepage (see :func:`_make_translational`); values are those of the printed law.
 
 References:
     O. Polach, "A fast wheel-rail forces calculation computer code", Vehicle System Dynamics
@@ -379,9 +379,8 @@ def _translational_impl(gpiab, c11, c22, n_mu, k_a, k_s, xi_x, xi_y, xi_c, *, di
     return -force_x * xi_x / xi_c, force_y * xi_y / xi_c
 
 
-@jax.custom_jvp
-def _translational(gpiab, c11, c22, n_mu, k_a, k_s, xi_x, xi_y, xi_c):
-    """:func:`_translational_impl` as printed, with the directional tangent at ``xi = 0``.
+def _make_translational(arctan):
+    """:func:`_translational_impl` with ``arctan``: the printed law, directional tangent at 0.
 
     ``C_jj = sqrt((c11 xi_x/xi)^2 + (c22 xi_y/xi)^2)`` (docs/contact.md §4 step 2) depends on the
     direction of ``(xi_x, xi_y)`` only, so it has no limit at ``xi = 0``, where the safe norm
@@ -397,25 +396,25 @@ def _translational(gpiab, c11, c22, n_mu, k_a, k_s, xi_x, xi_y, xi_c):
     printed law, op for op, so values (and the cost of undifferentiated runs) are unchanged; a
     differentiated run evaluates the force magnitude twice.
     """
-    return _translational_impl(gpiab, c11, c22, n_mu, k_a, k_s, xi_x, xi_y, xi_c, directional=False)
+
+    @jax.custom_jvp
+    def translational(gpiab, c11, c22, n_mu, k_a, k_s, xi_x, xi_y, xi_c):
+        return _translational_impl(gpiab, c11, c22, n_mu, k_a, k_s, xi_x, xi_y, xi_c,
+                                   directional=False, arctan=arctan)  # fmt: skip
+
+    @translational.defjvp
+    def _jvp(primals, tangents):
+        impl = functools.partial(_translational_impl, directional=True, arctan=arctan)
+        return jax.jvp(impl, primals, tangents)
+
+    return translational
 
 
-@_translational.defjvp
-def _translational_jvp(primals, tangents):
-    return jax.jvp(functools.partial(_translational_impl, directional=True), primals, tangents)
-
-
-@jax.custom_jvp
-def _translational_arithmetic(gpiab, c11, c22, n_mu, k_a, k_s, xi_x, xi_y, xi_c):
-    """:func:`_translational` with :func:`railjax.model.elementary.arctan`."""
-    return _translational_impl(gpiab, c11, c22, n_mu, k_a, k_s, xi_x, xi_y, xi_c,
-                               directional=False, arctan=elementary_fns.arctan)  # fmt: skip
-
-
-@_translational_arithmetic.defjvp
-def _translational_arithmetic_jvp(primals, tangents):
-    impl = functools.partial(_translational_impl, directional=True, arctan=elementary_fns.arctan)
-    return jax.jvp(impl, primals, tangents)
+_TRANSLATIONAL = {
+    "library": _make_translational(jnp.arctan),
+    "arithmetic": _make_translational(elementary_fns.arctan),
+}
+"""The translational forces by ``ModelOptions.elementary``."""
 
 
 @final
@@ -431,7 +430,7 @@ class Polach(AbstractCreepLaw):
        direction is undefined and the safe norms give the isotropic mean
        ``sqrt((c11^2 + c22^2)/2)`` (it multiplies a zero translational force there). The
        tangent there is not that of the mean but the one-sided directional limit (``c11``
-       along ``xi_x``, ``c22`` along ``xi_y``; a custom JVP, see :func:`_translational`), so
+       along ``xi_x``, ``c22`` along ``xi_y``; a custom JVP, see :func:`_make_translational`), so
        linearisations at the centred point (:mod:`railjax.analysis.modes`) match finite differences.
     3. ``eps = G pi a b C_jj xi_C / (4 N mu)``.
     4. ``F = (2 N mu / pi) [k_A eps / (1 + (k_A eps)^2) + atan(k_S eps)]``.
@@ -476,11 +475,8 @@ class Polach(AbstractCreepLaw):
         mu = c.mu * ((1.0 - c.polach_A) * jnp.exp(-c.polach_B * slip_velocity) + c.polach_A)
         n_mu = load * mu
         # Steps 2-5, translational part: C_jj, eps, F and (Tx, F xi_y / xi_C), with the
-        # directional tangent at xi = 0 (see _translational).
-        translational = (
-            _translational_arithmetic if self.elementary == "arithmetic" else _translational
-        )
-        tx, ty_translational = translational(
+        # directional tangent at xi = 0 (see _make_translational).
+        tx, ty_translational = _TRANSLATIONAL[self.elementary](
             *jnp.broadcast_arrays(
                 g * jnp.pi * a * b,
                 patch.c11,
