@@ -83,8 +83,14 @@ def wheelset_delays(params: VehicleParams) -> jax.Array:
     return jnp.stack([zero, 2 * a_b, 2 * a_c, 2 * a_c + 2 * a_b])
 
 
+@jax.jit
 def prepare(params: VehicleParams) -> PreparedModel:
-    """Build the :class:`PreparedModel` of a parameter set (call once, outside the time loop)."""
+    """Build the :class:`PreparedModel` of a parameter set (call once, outside the time loop).
+
+    Jitted: called eagerly, its ~60 array operations would each be a program of their own, traced
+    and compiled (or loaded from the cache) in every new process, about 0.4 s of a command line's
+    start-up; as one program it is one cache entry.
+    """
     m = suspension_matrices(params)
     return PreparedModel(
         params=params,

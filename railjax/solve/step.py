@@ -36,6 +36,7 @@ spring treated explicitly: ETDRK4's amplification on ``dy/dt = (lambda + i omega
 """
 
 
+@jax.jit
 def stiff_rate_constant(params: VehicleParams) -> jax.Array:
     """``C`` [m/s^2] such that the stiffest creep eigenvalue is about ``C / speed`` [1/s].
 
@@ -51,6 +52,7 @@ def stiff_rate_constant(params: VehicleParams) -> jax.Array:
     )
 
 
+@jax.jit
 def flange_rate(params: VehicleParams) -> jax.Array:
     """``sqrt(k_yr / m_w)`` [1/s]: the wheelset on the flange contact spring."""
     return jnp.sqrt(params.track.k_yr / params.bodies.m_w)
