@@ -165,7 +165,10 @@ def test_tuning_descends_records_both_objectives_and_never_retraces(problem, tmp
     assert [e["step"] for e in h] == list(range(5))
     assert all(np.isfinite([e["objective"], e["validation_objective"]]).all() for e in h)
     assert h[1]["objective"] < h[0]["objective"]  # a step along -gradient descends
-    assert r1.history == h[:3]  # deterministic: same seeds, same steps
+    def timeless(history):  # the clock is the one thing that differs between two runs
+        return [{k: v for k, v in e.items() if k != "wall_s"} for e in history]
+
+    assert timeless(r1.history) == timeless(h[:3])  # deterministic: same seeds, same steps
     best = min(range(5), key=lambda k: h[k]["validation_objective"])
     assert r2.best_step == best and r2.final["params"] == h[best]["params"]
 
@@ -197,14 +200,27 @@ def test_minimise_lbfgs_and_early_stopping_on_a_quadratic():
     def f(z):
         return jnp.sum(a * (z - 1.0) ** 2)
 
+    calls = []
+
+    def searched(z):  # f, counting the line search's evaluations as they run
+        jax.debug.callback(lambda: calls.append(1))
+        return f(z)
+
     vg = jax.jit(lambda z: ((f(z), {"n": jnp.zeros(())}), jax.grad(f)(z)))
-    run = minimise(vg, np.zeros(2), loss_fn=f, steps=8, optimizer="lbfgs", patience=None)
+    run = minimise(vg, np.zeros(2), loss_fn=searched, steps=8, optimizer="lbfgs", patience=None)
     assert run.history[-1]["objective"] < 1e-12
     np.testing.assert_allclose(run.best_z, [1.0, 1.0], atol=1e-6)
+    # The history counts what the line search cost: one evaluation at least per update.
+    counted = [e["linesearch_evaluations"] for e in run.history]
+    assert counted[-1] == len(calls) >= len(run.history) - 1
+    assert counted == sorted(counted) and counted[0] == 0
+    walls = [e["wall_s"] for e in run.history]
+    assert walls == sorted(walls) and walls[0] >= 0.0
     # A held-out objective whose minimum lies half-way: adam passes it and stops early there.
     held = jax.jit(lambda z: jnp.sum((z - 0.5) ** 2))
     run = minimise(vg, np.zeros(2), held_out=held, steps=200, learning_rate=0.05, patience=5)
     assert run.stopped_early and len(run.history) < 200
+    assert all(e["linesearch_evaluations"] == 0 for e in run.history)
     assert run.history[run.best_step]["validation_objective"] == min(
         e["validation_objective"] for e in run.history
     )

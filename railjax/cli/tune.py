@@ -46,6 +46,8 @@ TUNE_UNITS: dict[str, str] = {
     "n_diverged": "1",
     "stability_weight": "m/s^2",
     "stability_decay": "1",
+    "linesearch_evaluations": "1",
+    "z": "1",  # log-space coordinates of the tuned parameters
 }
 """Units of the ``--json`` keys that name none (:mod:`railjax.io.json_units`), as the
 :class:`~railjax.studies.objective.Objective` states them; besides these, the term weights are

@@ -13,6 +13,7 @@ import dataclasses
 import functools
 import inspect
 import math
+import time
 from collections.abc import Callable
 
 import jax
@@ -77,8 +78,10 @@ class Minimisation:
 
     Attributes:
         history: per step ``{"step", "objective", "validation_objective", "z", "gradient",
-            "aux"}``, the objectives at that step's ``z`` (``validation_objective`` is ``None``
-            without a held-out objective).
+            "aux", "wall_s", "linesearch_evaluations"}``: the objectives at that step's ``z``
+            (``validation_objective`` is ``None`` without a held-out objective), the time [s]
+            since the start when they were known, and how many evaluations of ``loss_fn`` (and
+            its gradient) lbfgs's line search made up to that step (0 for other optimisers).
         best_step: the step with the lowest held-out (else training) objective.
         stopped_early: ``patience`` steps passed without improvement.
     """
@@ -158,6 +161,7 @@ def minimise(
     z = jnp.asarray(z0, dtype=jnp.float64)
     state = opt.init(z)
     history: list[dict] = []
+    t0, searched = time.perf_counter(), 0
     best = (math.inf, 0)
     stopped = False
     with progress_bar(progress, total=steps, unit="step", desc=desc) as bar:
@@ -174,6 +178,8 @@ def minimise(
                 "z": np.asarray(z).tolist(),
                 "gradient": np.asarray(grad).tolist(),
                 "aux": jax.tree_util.tree_map(lambda a: np.asarray(a).item(), aux),
+                "wall_s": time.perf_counter() - t0,
+                "linesearch_evaluations": searched,
             }
             if not (np.isfinite(entry["objective"]) and np.all(np.isfinite(entry["gradient"]))):
                 raise FloatingPointError(
@@ -193,4 +199,6 @@ def minimise(
             if k == steps:  # the last entry scores the final update
                 break
             z, state = update(grad, state, z, loss)
+            if optimizer == "lbfgs":  # what the step cost beyond its own evaluation
+                searched += int(optax.tree_utils.tree_get(state, "num_linesearch_steps"))
     return Minimisation(history=history, best_step=best[1], stopped_early=stopped)

@@ -114,7 +114,10 @@ class TuneResult:
             the starting car.
         final: the same for the returned car: the step with the best held-out objective.
         history: per step ``{"step", "objective", "validation_objective", "params",
-            "n_diverged", "gradient"}`` (objectives at that step's parameters).
+            "n_diverged", "gradient", "z", "wall_s", "linesearch_evaluations"}`` (objectives at
+            that step's parameters; the gradient in, and ``z``, the coordinates of
+            :attr:`TuningProblem.tunable`; seconds since the optimisation started; lbfgs's
+            line-search evaluations so far, each a forward run and its gradient).
         best_step: the step of ``final``.
         stopped_early: early stopping ended the run.
         gradient_check: :func:`check_gradient` at the start, or ``None``.
@@ -209,6 +212,9 @@ def _history(problem, run) -> list[dict]:
             "params": problem.tunable.as_dict(h["z"]),
             "n_diverged": int(h["aux"]["n_diverged"]),
             "gradient": h["gradient"],
+            "z": h["z"],
+            "wall_s": h["wall_s"],
+            "linesearch_evaluations": h["linesearch_evaluations"],
             **(
                 {"stability_decay": float(h["aux"]["stability_decay"])}
                 if "stability_decay" in h["aux"]
