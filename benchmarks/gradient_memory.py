@@ -10,6 +10,12 @@ program (``compile().memory_analysis().temp_size_in_bytes``) and the median wall
 runs (compilation excluded), all in one process on one XLA device. ``--compile-only`` reports the
 memory without running (for sizes too slow to time here).
 
+``--vector-field B`` adds what bounds the time loop's ratio from below: one evaluation of the
+model's vector field for ``B`` members (``jax.vmap``, random states near the centre, one QN2
+track) against its JVP (one tangent in the state), its VJP in the state, and its VJP in the
+state and the prepared model (every leaf: what a step's reverse pass computes for the tuned
+parameters' share of the model).
+
     python benchmarks/gradient_memory.py [--seeds 16] [--lengths-m 500] [--n-params 2 6] [--json]
 """
 
@@ -32,6 +38,60 @@ PARAMS = ("c_yc", "c_xc", "c_zc", "c_yb", "c_zb", "c_xb")
 """Tuned parameters, the first ``n`` of them: the carbody then the bogie dampers."""
 
 MODES = ("reverse", "forward")
+
+
+def vector_field_costs(n_members: int, repeats: int) -> dict:
+    """Seconds per member of the vector field and its derivatives' ratios to it (one device)."""
+    from railjax.model.dynamics import evaluate_model, prepare
+    from railjax.model.track import sample_alignment
+
+    model = prepare(railjax.load_preset())
+    options = railjax.ModelOptions()
+    track = sample_alignment(jax.random.key(1), 1e-3, length_m=300.0, dx_m=0.25)
+    ys = 3e-3 * jax.random.normal(jax.random.key(0), (n_members, 38))
+    ts = jnp.linspace(0.1, 3.0, n_members)
+    speed = jnp.float64(200.0 / 3.6)
+
+    def f(m, t, y):
+        return evaluate_model(m, track, speed, t, y, options).dstate
+
+    def vjp(wrt_model):
+        def one(m, t, y):
+            if wrt_model:
+                out, pull = jax.vjp(lambda mm, yy: f(mm, t, yy), m, y)
+            else:
+                out, pull = jax.vjp(lambda yy: f(m, t, yy), y)
+            return pull(out)
+
+        return jax.vmap(one, (None, 0, 0))
+
+    fns = {
+        "evaluation": jax.vmap(f, (None, 0, 0)),
+        "jvp_state": jax.vmap(
+            lambda m, t, y: jax.jvp(lambda yy: f(m, t, yy), (y,), (y,)), (None, 0, 0)
+        ),  # fmt: skip
+        "vjp_state": vjp(False),
+        "vjp_state_and_model": vjp(True),
+    }
+    times = {}
+    for name, fn in fns.items():
+        compiled = jax.jit(fn)
+        jax.block_until_ready(compiled(model, ts, ys))
+        n = 50
+        best = np.inf
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            for _ in range(n):
+                out = compiled(model, ts, ys)
+            jax.block_until_ready(out)
+            best = min(best, (time.perf_counter() - t0) / n)
+        times[name] = best
+    base = times["evaluation"]
+    return {
+        "n_members": n_members,
+        "evaluation_s_per_member": base / n_members,
+        **{f"{k}_x_evaluation": v / base for k, v in times.items() if k != "evaluation"},
+    }
 
 
 def programs(problem) -> dict:
@@ -72,6 +132,13 @@ def main(argv=None):
     ap.add_argument("--modes", nargs="+", default=list(MODES), choices=MODES)
     ap.add_argument("--creep-law", choices=["polach", "kalker"], default="polach")
     ap.add_argument("--compile-only", action="store_true", help="memory only, no timing")
+    ap.add_argument(
+        "--vector-field",
+        type=int,
+        metavar="B",
+        default=0,
+        help="also time the vector field's derivatives over B members",
+    )
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
     railjax.configure()  # float64; one device, so the memory figures are per program
@@ -113,6 +180,8 @@ def main(argv=None):
         "speed_kmh": a.speed_kmh,
         "rows": rows,
     }
+    if a.vector_field:
+        out["vector_field"] = vector_field_costs(a.vector_field, a.repeats)
     if a.json:
         print(json.dumps(out))
         return
@@ -129,6 +198,12 @@ def main(argv=None):
             mb = m["temp_bytes"] / 1e6
             print(f"| {r['length_m']:g} | {r['n_steps']} | {r['n_seeds']} | {r['n_params']} "
                   f"| {mode} | {mb:.1f} | {per:.0f} | {wall} | {ratio} |")  # fmt: skip
+    if a.vector_field:
+        v = out["vector_field"]
+        ratios = ", ".join(f"{k.removesuffix('_x_evaluation')} {x:.2f}x"
+                           for k, x in v.items() if k.endswith("_x_evaluation"))  # fmt: skip
+        print(f"vector field, {v['n_members']} members: "
+              f"{1e6 * v['evaluation_s_per_member']:.2f} us per member; {ratios}")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -81,21 +81,41 @@ def test_step_convergence_script_runs(capsys):
 def test_gradient_memory_script_runs(capsys):
     _load("gradient_memory").main(
         ["--seeds", "1", "--lengths-m", "5", "--n-params", "1", "--modes", "forward",
-         "--repeats", "1", "--creep-law", "kalker", "--json"]
+         "--repeats", "1", "--creep-law", "kalker", "--vector-field", "2", "--json"]
     )  # fmt: skip
     out = json.loads(capsys.readouterr().out)
     assert out["rows"][0]["forward"]["temp_bytes"] > 0
+    v = out["vector_field"]
+    assert v["n_members"] == 2 and v["evaluation_s_per_member"] > 0
+    ratios = [v[f"{k}_x_evaluation"] for k in ("jvp_state", "vjp_state", "vjp_state_and_model")]
+    assert all(math.isfinite(r) and r > 0 for r in ratios)
 
 
 @pytest.mark.slow
 def test_tuning_script_runs(capsys):
+    # Two dampers and adam only: the programs test_tune.py compiles at these sizes; CMA-ES
+    # where evosax is installed (the bench extra).
     _load("tuning").main(
-        ["--seeds", "1", "--validation-seeds", "1", "--length-m", "5", "--grid", "2", "--steps",
-         "1", "--nm-maxfev", "3", "--creep-law", "kalker", "--json"]
+        ["--params", "c_yc", "c_xc", "--optimizers", "adam", "--seeds", "1",
+         "--validation-seeds", "1", "--length-m", "5", "--steps", "2", "--nm-maxfev", "4",
+         "--popsize", "2", "--generations", "2", "--creep-law", "kalker", "--json"]
     )  # fmt: skip
     out = json.loads(capsys.readouterr().out)
-    assert [r["method"] for r in out["rows"]] == ["gradient (adam)", "nelder-mead", "grid"]
-    assert out["rows"][2]["forward_evaluations"] == 4
+    assert set(out["methods"]) == {"gradient", "nelder_mead", "cmaes"} and out["n_params"] == 2
+    ran = {k: m for k, m in out["methods"].items() if m is not None}
+    assert set(ran) >= {"gradient", "nelder_mead"}
+    assert (ran.get("cmaes") is None) == (importlib.util.find_spec("evosax") is None)
+    best = min(m["validation_objective"] for m in ran.values())
+    assert out["best_validation_objective"] == best <= out["initial_validation_objective"]
+    for m in ran.values():
+        assert set(m["params"]) == {"c_yc", "c_xc"} and m["critical_speed_kmh"] > 0
+        if m["validation_objective"] == best:  # the best reached the target, at a cost
+            assert 0 < m["forward_equivalents"] <= m["forward_equivalents_total"]
+            assert 0 <= m["wall_s"] <= m["wall_s_total"]
+    assert ran["nelder_mead"]["forward_equivalents_total"] == ran["nelder_mead"]["evaluations"]
+    # Two steps of a value and gradient and a held-out evaluation each, three entries.
+    g = ran["gradient"]
+    assert g["forward_equivalents_total"] == pytest.approx(3 * (out["gradient_cost"] + 1))
 
 
 @pytest.mark.slow

@@ -165,6 +165,7 @@ def test_tuning_descends_records_both_objectives_and_never_retraces(problem, tmp
     assert [e["step"] for e in h] == list(range(5))
     assert all(np.isfinite([e["objective"], e["validation_objective"]]).all() for e in h)
     assert h[1]["objective"] < h[0]["objective"]  # a step along -gradient descends
+
     def timeless(history):  # the clock is the one thing that differs between two runs
         return [{k: v for k, v in e.items() if k != "wall_s"} for e in history]
 
