@@ -13,8 +13,8 @@ memory without running (for sizes too slow to time here).
 ``--vector-field B`` adds what bounds the time loop's ratio from below: one evaluation of the
 model's vector field for ``B`` members (``jax.vmap``, random states near the centre, one QN2
 track) against its JVP (one tangent in the state), its VJP in the state, and its VJP in the
-state and the prepared model (every leaf: what a step's reverse pass computes for the tuned
-parameters' share of the model).
+state and the damping matrices (what a step's reverse pass computes when dampers are tuned), and
+its VJP in the state and every leaf of the prepared model.
 
     python benchmarks/gradient_memory.py [--seeds 16] [--lengths-m 500] [--n-params 2 6] [--json]
 """
@@ -22,6 +22,7 @@ parameters' share of the model).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -55,10 +56,21 @@ def vector_field_costs(n_members: int, repeats: int) -> dict:
     def f(m, t, y):
         return evaluate_model(m, track, speed, t, y, options).dstate
 
-    def vjp(wrt_model):
+    def with_damping(m, c, c_roll):
+        mats = dataclasses.replace(m.matrices, damping=c, wheelset_roll_damping=c_roll)
+        return dataclasses.replace(m, matrices=mats)
+
+    def vjp(wrt):
         def one(m, t, y):
-            if wrt_model:
+            if wrt == "model":
                 out, pull = jax.vjp(lambda mm, yy: f(mm, t, yy), m, y)
+            elif wrt == "damping":  # what the dampers reach: the damping matrices
+                out, pull = jax.vjp(
+                    lambda c, cr, yy: f(with_damping(m, c, cr), t, yy),
+                    m.matrices.damping,
+                    m.matrices.wheelset_roll_damping,
+                    y,
+                )
             else:
                 out, pull = jax.vjp(lambda yy: f(m, t, yy), y)
             return pull(out)
@@ -70,8 +82,9 @@ def vector_field_costs(n_members: int, repeats: int) -> dict:
         "jvp_state": jax.vmap(
             lambda m, t, y: jax.jvp(lambda yy: f(m, t, yy), (y,), (y,)), (None, 0, 0)
         ),  # fmt: skip
-        "vjp_state": vjp(False),
-        "vjp_state_and_model": vjp(True),
+        "vjp_state": vjp("state"),
+        "vjp_state_and_damping": vjp("damping"),
+        "vjp_state_and_model": vjp("model"),
     }
     times = {}
     for name, fn in fns.items():

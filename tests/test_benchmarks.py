@@ -87,7 +87,10 @@ def test_gradient_memory_script_runs(capsys):
     assert out["rows"][0]["forward"]["temp_bytes"] > 0
     v = out["vector_field"]
     assert v["n_members"] == 2 and v["evaluation_s_per_member"] > 0
-    ratios = [v[f"{k}_x_evaluation"] for k in ("jvp_state", "vjp_state", "vjp_state_and_model")]
+    ratios = [
+        v[f"{k}_x_evaluation"]
+        for k in ("jvp_state", "vjp_state", "vjp_state_and_damping", "vjp_state_and_model")
+    ]
     assert all(math.isfinite(r) and r > 0 for r in ratios)
 
 
