@@ -41,13 +41,13 @@ PARAMS = ("c_yc", "c_xc", "c_zc", "c_yb", "c_zb", "c_xb")
 MODES = ("reverse", "forward")
 
 
-def vector_field_costs(n_members: int, repeats: int) -> dict:
+def vector_field_costs(n_members: int, repeats: int, creep_law: str = "polach") -> dict:
     """Seconds per member of the vector field and its derivatives' ratios to it (one device)."""
     from railjax.model.dynamics import evaluate_model, prepare
     from railjax.model.track import sample_alignment
 
     model = prepare(railjax.load_preset())
-    options = railjax.ModelOptions()
+    options = railjax.ModelOptions(creep_law=creep_law)
     track = sample_alignment(jax.random.key(1), 1e-3, length_m=300.0, dx_m=0.25)
     ys = 3e-3 * jax.random.normal(jax.random.key(0), (n_members, 38))
     ts = jnp.linspace(0.1, 3.0, n_members)
@@ -194,7 +194,7 @@ def main(argv=None):
         "rows": rows,
     }
     if a.vector_field:
-        out["vector_field"] = vector_field_costs(a.vector_field, a.repeats)
+        out["vector_field"] = vector_field_costs(a.vector_field, a.repeats, a.creep_law)
     if a.json:
         print(json.dumps(out))
         return
