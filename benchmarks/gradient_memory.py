@@ -43,15 +43,16 @@ MODES = ("reverse", "forward")
 
 def vector_field_costs(n_members: int, repeats: int, creep_law: str = "polach") -> dict:
     """Seconds per member of the vector field and its derivatives' ratios to it (one device)."""
-    from railjax.model.dynamics import evaluate_model, prepare
+    from railjax.common.units import kmh_to_ms
+    from railjax.model.dynamics import evaluate_model, initial_state, prepare
     from railjax.model.track import sample_alignment
 
     model = prepare(railjax.load_preset())
     options = railjax.ModelOptions(creep_law=creep_law)
     track = sample_alignment(jax.random.key(1), 1e-3, length_m=300.0, dx_m=0.25)
-    ys = 3e-3 * jax.random.normal(jax.random.key(0), (n_members, 38))
+    ys = 3e-3 * jax.random.normal(jax.random.key(0), (n_members, *initial_state().shape))
     ts = jnp.linspace(0.1, 3.0, n_members)
-    speed = jnp.float64(200.0 / 3.6)
+    speed = jnp.float64(kmh_to_ms(200.0))
 
     def f(m, t, y):
         return evaluate_model(m, track, speed, t, y, options).dstate
