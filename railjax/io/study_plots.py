@@ -152,15 +152,19 @@ def plot_campbell(result, axes=None, *, max_frequency_hz: float | None = 20.0):
     labels = sorted({d for ms in result.mode_sets for d in ms.dominant})
     cmap = matplotlib.colormaps["tab20"]
     colours = {lb: cmap(i % 20) for i, lb in enumerate(labels)}
-    shown = set()
+    # One scatter per label and axis (a collection per point made a 60-speed diagram take ~5 s
+    # to draw and save), in the order the labels first appear, as the legend lists them.
+    points: dict[str, list[tuple[float, float, float]]] = {}
     for ms in result.mode_sets:
         for f, z, d in zip(ms.frequency_hz, ms.damping_ratio, ms.dominant, strict=True):
             if max_frequency_hz is not None and f > max_frequency_hz:
                 continue
-            lab = d if d not in shown else None
-            shown.add(d)
-            ax_f.scatter(ms.speed_kmh, f, s=12, color=colours[d], label=lab)
-            ax_z.scatter(ms.speed_kmh, z, s=12, color=colours[d])
+            points.setdefault(d, []).append((ms.speed_kmh, f, z))
+    shown = set(points)
+    for d, pts in points.items():
+        v, f, z = np.asarray(pts, dtype=float).T
+        ax_f.scatter(v, f, s=12, color=colours[d], label=d)
+        ax_z.scatter(v, z, s=12, color=colours[d])
     ax_z.axhline(0.0, color="k", lw=0.8)
     ax_f.set_ylabel("damped frequency [Hz]")
     ax_z.set_ylabel("damping ratio [1]")
