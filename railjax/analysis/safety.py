@@ -15,6 +15,7 @@ References:
 
 from __future__ import annotations
 
+import functools
 import math
 import sys
 
@@ -78,7 +79,8 @@ def sliding_mean_distance(x, spacing_m: float, window_m: float = SLIDING_WINDOW_
     input sample ``i + L - 1``, ``L = len(sliding_kernel(spacing_m, window_m))`` ("valid" part
     only: every window lies inside the record). For ``x`` sampled in distance the result does not
     depend on the speed; a ramp's mean lags it by ``window_m / 2``, a step's mean ramps over
-    ``window_m``. Computed with cumulative sums (exact up to rounding), pure JAX.
+    ``window_m``. Computed with cumulative sums (exact up to rounding), pure JAX, as one compiled
+    program per shape (called eagerly, each of its operations was a program of its own).
 
     Args:
         x: (..., n, ...) signal on a grid uniform in distance, e.g. a force [N].
@@ -89,6 +91,12 @@ def sliding_mean_distance(x, spacing_m: float, window_m: float = SLIDING_WINDOW_
     Returns:
         (..., n - L + 1, ...) [unit of x].
     """
+    return _sliding_mean(x, float(spacing_m), float(window_m), int(axis))
+
+
+@functools.partial(jax.jit, static_argnums=(1, 2, 3))
+def _sliding_mean(x, spacing_m: float, window_m: float, axis: int):
+    """:func:`sliding_mean_distance` with the spacing, window and axis static."""
     w = sliding_kernel(spacing_m, window_m)
     x = jnp.moveaxis(jnp.asarray(x, dtype=jnp.float64), axis, -1)
     n, nl = x.shape[-1], len(w)

@@ -45,6 +45,7 @@ Design decisions (documented once here, tested in ``tests/test_track.py``):
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import Any
 
@@ -349,6 +350,23 @@ def sample_alignment(
     # Before the first array: a grid too large for this machine is refused, not allocated.
     resources.check(resources.track_estimate(length_m, dx_m))
 
+    # One compiled program per configuration: called eagerly (a script's or a test's tracks), the
+    # synthesis's ~30 array operations were each a program of its own, compiled per grid size.
+    sigma = jnp.zeros(()) if sigma_m is None else sigma_m
+    return _synthesise(key, sigma, length_m=length_m, dx_m=dx_m, taper_m=taper_m,
+                       lambda_min_m=lambda_min_m, lambda_max_m=lambda_max_m, gaussian=gaussian,
+                       A=A, scaled=sigma_m is not None)  # fmt: skip
+
+
+@functools.partial(
+    jax.jit,
+    static_argnames=(
+        "length_m", "dx_m", "taper_m", "lambda_min_m", "lambda_max_m", "gaussian", "A", "scaled"
+    ),
+)  # fmt: skip
+def _synthesise(key, sigma_m, *, length_m, dx_m, taper_m, lambda_min_m, lambda_max_m, gaussian, A,
+                scaled) -> Track:  # fmt: skip
+    """:func:`sample_alignment` on a validated configuration (``scaled``: to ``sigma_m``)."""
     n, n_fft = _grid_sizes(length_m, dx_m)
     d_omega = 2.0 * math.pi / (n_fft * dx_m)
     k = np.arange(n_fft // 2 + 1)
@@ -376,7 +394,7 @@ def sample_alignment(
 
     x = jnp.arange(n, dtype=jnp.float64) * dx_m
     i0 = int(math.ceil(taper_m / dx_m - 1e-9)) if taper_m > 0.0 else 0
-    if sigma_m is None:
+    if not scaled:
         scale = 1.0
     else:
         # Scale the untapered stationary part: the tapered track equals it for x >= taper_m.
@@ -430,9 +448,11 @@ def evaluate(track: Track, x):
 # --- analysis -------------------------------------------------------------------------------
 
 
+@functools.partial(jax.jit, static_argnames=("lambda_min", "lambda_max"))
 def band_pass(values, dx, lambda_min: float = D1_BAND_M[0], lambda_max: float = D1_BAND_M[1]):
-    """Zero-phase FFT band-pass of (..., n) signals on a uniform grid (jit-able).
+    """Zero-phase FFT band-pass of (..., n) signals on a uniform grid.
 
+    Jitted: one compiled program per shape, not one per operation, where it is called eagerly.
     The signal's own FFT (length ``n``, no padding) is kept at wavelengths
     ``lambda_min <= 1/f <= lambda_max`` and zeroed elsewhere (mean included), then inverted.
 
