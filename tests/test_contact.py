@@ -147,7 +147,7 @@ def test_creepages_linearise_rigid_body_kinematics(params):
         return jnp.concatenate(creepages(params, *x, SPEED, o))
 
     x0 = jnp.zeros(6)
-    j_code = np.asarray(jax.jacfwd(linear)(x0))
+    j_code = np.asarray(jax.jit(jax.jacfwd(linear))(x0))
     j_body = np.asarray(jax.jacfwd(lambda x: _rigid_body_creepages(params, x, SPEED))(x0))
     scale = np.abs(j_body).max(axis=1, keepdims=True)
     # xi_x, xi_y and the spin's u-slope: measured 0, a few ulp of the row's largest entry.
@@ -554,7 +554,7 @@ def test_vmap_and_jit_match_loop(params, patch):
 
 @pytest.mark.parametrize("law", LAWS, ids=LAW_IDS)
 def test_check_grads_wheelset_forces(params, patch, law):
-    # One load pass keeps the eager graph small; every link (loads -> law -> loads) is in it.
+    # One load pass keeps the graph small; every link (loads -> law -> loads) is in it.
     o = railjax.ModelOptions(flange="smooth", normal_load_passes=1)
     # Inputs in mm, mm/s... scaled to O(1) so that finite differences with eps 1e-4 are
     # accurate; one wheelset sits in the smooth flange hinge region (6.1 mm).
@@ -582,4 +582,4 @@ def test_check_grads_wheelset_forces(params, patch, law):
     # Central differences, eps 1e-4 on O(1) inputs, O(1) outputs: measured 5.1e-7 (cotangent
     # projection), the eps^2 truncation in the steep smooth hinge (width 0.2 mm = 0.2 input
     # units) and Polach's curvature.
-    check_grads(f, (x0,), order=1, modes=("fwd", "rev"), eps=1e-4, atol=2e-6, rtol=2e-6)
+    check_grads(jax.jit(f), (x0,), order=1, modes=("fwd", "rev"), eps=1e-4, atol=2e-6, rtol=2e-6)

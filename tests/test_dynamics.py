@@ -202,7 +202,9 @@ def test_vector_field_gradients_match_finite_differences(params, track, law):
     # Orders 1, both modes; eps 1e-7 on state entries ~1e-3. Measured 1.7e-7 relative (Polach,
     # JVP tangent), 4.5e-4 of what the old tolerance 1e-5 allowed: truncation and round-off of
     # the differences.
-    check_grads(wrt_state, (y,), order=1, modes=("fwd", "rev"), eps=1e-7, atol=5e-8, rtol=5e-8)
+    check_grads(
+        jax.jit(wrt_state), (y,), order=1, modes=("fwd", "rev"), eps=1e-7, atol=5e-8, rtol=5e-8
+    )
 
     def wrt_dampers(dampers):
         p = railjax.VehicleParams(**{**params.__dict__, "dampers": dampers})
@@ -210,7 +212,7 @@ def test_vector_field_gradients_match_finite_differences(params, track, law):
 
     # Linear in the dampers but for c_zb's reach into the normal loads, with eps = 1 N s/m on
     # constants ~1e4: measured 2.3e-14 (Kalker, cotangent projection), round-off.
-    check_grads(wrt_dampers, (params.dampers,), order=1, modes=("fwd", "rev"), eps=1.0,
+    check_grads(jax.jit(wrt_dampers), (params.dampers,), order=1, modes=("fwd", "rev"), eps=1.0,
                 atol=2.5e-13, rtol=2.5e-13)  # fmt: skip
 
 

@@ -34,7 +34,7 @@ def _track(seed, length_m, sigma=1.1e-3):
 def test_operators_match_scipy_expm_of_the_augmented_matrix(params, speed_kmh):
     # phi_k(hL) from the exponential of [[hL, I, 0, 0], [0, 0, I, 0], ...] (Al-Mohy & Higham).
     speed = kmh_to_ms(speed_kmh)
-    lin = np.asarray(jacobian_si(prepare(params), speed, ModelOptions()))
+    lin = np.asarray(jax.jit(jacobian_si, static_argnums=2)(prepare(params), speed, ModelOptions()))
     h, n = 0.25 / speed, lin.shape[0]
     big = np.zeros((4 * n, 4 * n))
     big[:n, :n] = h * lin

@@ -257,7 +257,7 @@ def test_sway_labels_follow_the_roll_centre():
     from railjax.model.linearise import linearise
 
     params = railjax.load_preset()
-    a = np.asarray(linearise(params, 100.0))
+    a = np.asarray(jax.jit(linearise)(params, 100.0))
     lam, vec = np.linalg.eig(a)
     records = modes(params, 100.0).records()
     checked = 0
@@ -278,7 +278,7 @@ def test_pair_labels_say_in_phase_or_anti_phase_from_the_eigenvectors():
     from railjax.model.linearise import linearise
 
     params = railjax.load_preset()
-    a = np.asarray(linearise(params, 200.0))
+    a = np.asarray(jax.jit(linearise)(params, 200.0))
     lam, vec = np.linalg.eig(a)
     ms = modes(params, 200.0)
     members = {}

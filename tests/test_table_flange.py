@@ -87,6 +87,7 @@ def test_the_flange_stiffness_is_the_table_and_the_rail_in_series(car):
     np.testing.assert_allclose(u_c, u, atol=1e-10)
 
 
+@jax.jit
 def _forces(params, u):
     z = jnp.zeros_like(u)
     o = railjax.ModelOptions()
