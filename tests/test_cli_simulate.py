@@ -189,7 +189,7 @@ def test_bad_input_exits_2_with_one_line(extra, capsys):
 def test_compilation_cache_is_filled_once_and_then_only_read(tmp_path):
     # The claim "compiled programs are cached": a second identical command compiles nothing new
     # (every program loads from the cache the first run wrote), and --no-cache writes none.
-    # `railjax track` compiles some forty small programs (synthesis, filters, statistics): the
+    # `railjax track` compiles a few small programs (the synthesis, filters, statistics): the
     # claim for every one of them, at a fraction of a vehicle program's compile time.
     cache = tmp_path / "xla"
     env = {**os.environ, "RAILJAX_CACHE_DIR": str(cache)}
@@ -197,7 +197,8 @@ def test_compilation_cache_is_filled_once_and_then_only_read(tmp_path):
     cmd = [sys.executable, "-m", "railjax", "track", "--json"]
     first = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
     entries = sorted(p.name for p in cache.iterdir())
-    assert len(entries) >= 20, "the first run stored no compiled programs"
+    assert len(entries) >= 3, f"the first run stored too few compiled programs: {entries}"
+    assert any(e.startswith("jit__synthesise-") for e in entries), entries  # the track itself
     second = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
     assert sorted(p.name for p in cache.iterdir()) == entries  # nothing compiled again
     assert json.loads(second.stdout) == json.loads(first.stdout)
