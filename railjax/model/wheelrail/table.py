@@ -23,6 +23,7 @@ Hertz ellipse does not describe such a contact, and the table then holds the ell
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import os
@@ -129,13 +130,30 @@ def _gaussian_smooth(values: np.ndarray, step: float, sigma: float) -> np.ndarra
     return out.reshape(values.shape)
 
 
+@functools.cache
+def _patch_program():
+    """``(load, curv_x, curv_y, young, poisson) -> (a, b, c11, c22, c23)``, jitted.
+
+    One program per table shape: called eagerly, the Hertz and Kalker functions' ~80 array
+    operations were each compiled on its own for every new grid.
+    """
+    import jax
+
+    from railjax.model.creep import kalker_coefficients
+    from railjax.model.hertz import hertz_semi_axes
+
+    def patch(load, curv_x, curv_y, young, poisson):
+        a, b = hertz_semi_axes(load, curv_x, curv_y, young, poisson)
+        return (a, b, *kalker_coefficients(a / b))
+
+    return jax.jit(patch)
+
+
 def _hertz_kalker(cols, q0_n, young, poisson):
-    """Semi-axes and Kalker coefficients per wheel and grid point (jax functions, eagerly)."""
+    """Semi-axes and Kalker coefficients per wheel and grid point (the jax functions, jitted)."""
     import jax.numpy as jnp
 
     from railjax.common.precision import require_float64
-    from railjax.model.creep import kalker_coefficients
-    from railjax.model.hertz import hertz_semi_axes
 
     require_float64()
     cos_g = np.cos(cols["gamma"])
@@ -146,9 +164,9 @@ def _hertz_kalker(cols, q0_n, young, poisson):
     curv_y = 0.5 * (cols["rail_curvature"] - cols["wheel_curvature"])
     conformal = curv_y < MIN_B_OVER_A * curv_x
     curv_y = np.maximum(curv_y, MIN_B_OVER_A * curv_x)
-    a, b = hertz_semi_axes(jnp.asarray(q0_n / cos_g), jnp.asarray(curv_x), jnp.asarray(curv_y),
-                           young, poisson)  # fmt: skip
-    c11, c22, c23 = kalker_coefficients(a / b)
+    a, b, c11, c22, c23 = _patch_program()(
+        jnp.asarray(q0_n / cos_g), jnp.asarray(curv_x), jnp.asarray(curv_y), young, poisson
+    )
     return {k: np.asarray(v) for k, v in dict(a=a, b=b, c11=c11, c22=c22, c23=c23).items()}, int(
         np.any(conformal, axis=-1).sum()
     )
