@@ -217,6 +217,22 @@ def test_minimise_lbfgs_and_early_stopping_on_a_quadratic():
     assert counted == sorted(counted) and counted[0] == 0
     walls = [e["wall_s"] for e in run.history]
     assert walls == sorted(walls) and walls[0] >= 0.0
+
+    # The line search's arrays come in as loss_args, not as constants of the compiled update:
+    # a new target (as tune's new seeds, bounds or car) reuses it and is found all the same.
+    def shifted(z, target):
+        return jnp.sum(a * (z - target) ** 2)
+
+    vg_at = jax.jit(lambda z, t: ((shifted(z, t), {}), jax.grad(shifted)(z, t)))
+    updates = []
+    for target in (1.0, 2.0):
+        t = jnp.asarray(target)
+        with traces() as traced:
+            run = minimise(lambda z, t=t: vg_at(z, t), np.zeros(2), loss_fn=shifted,
+                           loss_args=(t,), steps=8, optimizer="lbfgs", patience=None)  # fmt: skip
+        updates.append(traced.count("update"))
+        np.testing.assert_allclose(run.best_z, [target, target], atol=1e-6)
+    assert updates == [1, 0]
     # A held-out objective whose minimum lies half-way: adam passes it and stops early there.
     held = jax.jit(lambda z: jnp.sum((z - 0.5) ** 2))
     run = minimise(vg, np.zeros(2), held_out=held, steps=200, learning_rate=0.05, patience=5)

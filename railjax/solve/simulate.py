@@ -239,6 +239,24 @@ def shard_batch(arrays, n_members: int):
     return arrays
 
 
+def replicate_like(tree, reference):
+    """``tree`` replicated over the mesh a leaf of ``reference`` is split over, else unchanged.
+
+    A compiled call with inputs on the batch mesh returns arrays typed with that mesh; a value
+    that goes round a loop through such calls (an optimiser's coordinates and state) would
+    differ in type between its first, unplaced value and the later ones, and each call would be
+    traced and compiled twice. Placed on the mesh from the start, once.
+    """
+    for leaf in jax.tree_util.tree_leaves(reference):
+        sharding = getattr(leaf, "sharding", None)
+        if isinstance(sharding, jax.sharding.NamedSharding) and not isinstance(
+            leaf, jax.core.Tracer
+        ):
+            replicated = jax.sharding.NamedSharding(sharding.mesh, jax.sharding.PartitionSpec())
+            return jax.device_put(tree, replicated)
+    return tree
+
+
 @functools.partial(jax.jit, static_argnames=("plan",))
 def _many_jit(plan, model, tracks, speeds_kmh, hunting_hz):
     def one(tr, v, f_h):

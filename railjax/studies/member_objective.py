@@ -55,6 +55,7 @@ the key: pass the same function (or an equal, hashable object such as a frozen d
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any, NamedTuple
 
@@ -70,7 +71,7 @@ from railjax.model.dynamics import prepare
 from railjax.model.params import VehicleParams, with_values
 from railjax.model.trackspec import TrackSpec
 from railjax.solve.plan import RunConfig, RunPlan, plan_for_sets
-from railjax.solve.simulate import config_with, shard_batch, sweep_members
+from railjax.solve.simulate import config_with, replicate_like, shard_batch, sweep_members
 from railjax.studies.tunable import TRACK_PARAMETERS, Tunable, make_tunable, tunable_values
 
 __all__ = [
@@ -251,8 +252,11 @@ class MemberObjective:
                                     jnp.asarray(v.ravel())), n))  # fmt: skip
         return tuple(out) if self.per_speed else out[0]
 
-    def _args(self, z):
-        return self.params, self.tunable.arrays(), jnp.asarray(z, jnp.float64)
+    def _args(self, z, members=None):
+        z = jnp.asarray(z, jnp.float64)
+        if members is not None and not isinstance(z, jax.core.Tracer):
+            z = replicate_like(z, members)  # the type it comes back with: compiled once
+        return self.params, self.tunable.arrays(), z
 
     def evaluate(self, z, members, data=None, *, per_member: bool = False):
         """``(value, aux)`` at ``z`` (``aux`` ``{}`` without ``has_aux``): traceable, not compiled.
@@ -264,7 +268,7 @@ class MemberObjective:
 
     def value(self, z, members, data=None):
         """The reduction at ``z`` (``(value, aux)`` with ``has_aux``), compiled."""
-        out = _value_jit(self.static, *self._args(z), members, data)
+        out = _value_jit(self.static, *self._args(z, members), members, data)
         return out if self.has_aux else out[0]
 
     def value_and_grad(self, z, members, mode: str = "auto", data=None):
@@ -272,8 +276,9 @@ class MemberObjective:
 
         ``mode``: ``"forward"``, ``"reverse"`` or ``"auto"`` (module docstring). Compiled.
         """
-        (value, aux), grad = _value_and_grad_jit(self.static, self.mode(mode), *self._args(z),
-                                                 members, data)  # fmt: skip
+        (value, aux), grad = _value_and_grad_jit(
+            self.static, self.mode(mode), *self._args(z, members), members, data
+        )
         return ((value, aux) if self.has_aux else value), grad
 
     def value_and_jacobian(self, z, members, data=None):
@@ -282,8 +287,9 @@ class MemberObjective:
         ``J`` has shape ``value.shape + (n_params,)``: forward mode, one batched tangent per
         parameter. Compiled.
         """
-        (value, aux), tangents = _value_and_grad_jit(self.static, "forward", *self._args(z),
-                                                     members, data)  # fmt: skip
+        (value, aux), tangents = _value_and_grad_jit(
+            self.static, "forward", *self._args(z, members), members, data
+        )
         jac = jnp.moveaxis(tangents, 0, -1)
         return ((value, aux) if self.has_aux else value), jac
 
@@ -297,20 +303,21 @@ class MemberObjective:
         Forward mode is wired in through ``jax.custom_vjp``, so a caller that asks for a
         reverse-mode gradient (the ``optax`` line searches) gets the forward-mode one.
         """
-        if self.mode(mode) == "reverse":
-            return lambda z: self.evaluate(z, members, data, per_member=True)[0]
+        loss, args = self.searched_loss(mode)
+        return lambda z: loss(z, *args, members, data)
 
-        @jax.custom_vjp
-        def loss(z):
-            return self.evaluate(z, members, data)[0]
+    def searched_loss(self, mode: str = "auto") -> tuple[Callable, tuple]:
+        """``(loss, args)``: :meth:`loss_fn`'s scalar as ``loss(z, *args, members, data)``.
 
-        def fwd(z):
-            (value, _), grad = _value_and_grad(self.static, "forward", self.params,
-                                               self.tunable.arrays(), z, members, data)  # fmt: skip
-            return value, grad
-
-        loss.defvjp(fwd, lambda grad, ct: (ct * grad,))
-        return loss
+        ``loss`` is one function per static key and mode, and the parameters and bounds come in
+        ``args`` as arrays: a line search compiled around it (``railjax.tune``'s lbfgs) is
+        compiled once and shared by every problem and member set of the same shapes, where a
+        closure over the arrays would embed them as constants and compile again.
+        """
+        return _searched_loss_fn(self.static, self.mode(mode)), (
+            self.params,
+            self.tunable.arrays(),
+        )
 
     def check_gradient(self, z, members, *, mode: str = "auto", h: float = 1e-4, data=None):
         """The gradient at ``z`` against central finite differences in ``z`` (step ``h``).
@@ -384,6 +391,28 @@ def _value_and_grad(static: _Static, mode: str, params, arrays, z, members, data
 
 def _value(static: _Static, params, arrays, z, members, data):
     return _evaluate(static, params, arrays, z, members, data)
+
+
+@functools.cache
+def _searched_loss_fn(static: _Static, mode: str) -> Callable:
+    """``(z, params, arrays, members, data) -> value``, ``jax.grad`` in ``mode`` (one per key)."""
+
+    def loss(z, params, arrays, members, data):
+        if mode == "reverse":
+            return _evaluate(static, params, arrays, z, members, data, True)[0]
+
+        @jax.custom_vjp
+        def forward_loss(x):
+            return _evaluate(static, params, arrays, x, members, data)[0]
+
+        def fwd(x):
+            (value, _), grad = _value_and_grad(static, "forward", params, arrays, x, members, data)
+            return value, grad
+
+        forward_loss.defvjp(fwd, lambda grad, ct: (ct * grad,))
+        return forward_loss(z)
+
+    return loss
 
 
 _value_jit = jax.jit(_value, static_argnums=0)

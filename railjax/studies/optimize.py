@@ -24,6 +24,7 @@ import optax
 from railjax.common.checks import check_count, check_number
 from railjax.common.errors import ConfigError
 from railjax.common.progress import progress_bar
+from railjax.solve.simulate import replicate_like
 
 __all__ = [
     "Minimisation",
@@ -96,15 +97,17 @@ class Minimisation:
         return np.asarray(self.history[self.best_step]["z"])
 
 
-def _update_function(opt, loss_fn: Callable | None):
-    """Jitted ``(grad, state, z, loss) -> (z', state')``; lbfgs searches along ``loss_fn``."""
-    is_lbfgs = loss_fn is not None
+@functools.cache
+def _lbfgs_update(loss_fn: Callable):
+    """Jitted lbfgs update ``(grad, state, z, loss, args) -> (z', state')``.
 
-    def update(grad, state, z, loss):
-        if is_lbfgs:
-            updates, state = opt.update(grad, state, z, value=loss, grad=grad, value_fn=loss_fn)
-        else:
-            updates, state = opt.update(grad, state, z)
+    It searches along ``loss_fn(., *args)`` and is compiled once per ``loss_fn`` and shapes.
+    """
+    opt = optax.lbfgs()
+
+    def update(grad, state, z, loss, args):
+        updates, state = opt.update(grad, state, z, value=loss, grad=grad,
+                                    value_fn=lambda x: loss_fn(x, *args))  # fmt: skip
         return optax.apply_updates(z, updates), state
 
     return jax.jit(update)
@@ -113,7 +116,13 @@ def _update_function(opt, loss_fn: Callable | None):
 @functools.cache
 def _cached_update(name: str, learning_rate: float):
     """The update of a learning-rate optimiser, compiled once per (name, rate) per process."""
-    return _update_function(make_optimizer(name, learning_rate), None)
+    opt = make_optimizer(name, learning_rate)
+
+    def update(grad, state, z, loss):
+        updates, state = opt.update(grad, state, z)
+        return optax.apply_updates(z, updates), state
+
+    return jax.jit(update)
 
 
 def minimise(
@@ -122,6 +131,7 @@ def minimise(
     *,
     held_out: Callable | None = None,
     loss_fn: Callable | None = None,
+    loss_args: tuple = (),
     steps: int = 30,
     optimizer: str = "adam",
     learning_rate: float = 0.1,
@@ -136,8 +146,11 @@ def minimise(
         z0: (n,) starting coordinates.
         held_out: ``z -> (loss, ...)`` or ``z -> loss`` on data the gradient never sees; early
             stopping and the returned point follow it.
-        loss_fn: traceable scalar ``z -> loss`` for the line search of ``"lbfgs"`` (required
-            there, unused otherwise).
+        loss_fn: traceable scalar ``loss_fn(z, *loss_args)`` for the line search of ``"lbfgs"``
+            (required there, unused otherwise).
+        loss_args: arrays (pytrees) ``loss_fn`` takes after ``z``, passed into the compiled
+            update rather than closed over: one compiled line search per ``loss_fn`` and shapes,
+            shared by calls that differ only in these values.
         steps: optimiser steps (the history has ``steps + 1`` entries unless stopped early).
         optimizer: an optax optimiser by name (:func:`optimizer_names`).
         learning_rate: its learning rate.
@@ -155,11 +168,17 @@ def minimise(
     if optimizer == "lbfgs" and loss_fn is None:
         raise ConfigError("lbfgs needs loss_fn for its line search")
     if optimizer == "lbfgs":
-        update = _update_function(opt, loss_fn)
+        search = _lbfgs_update(loss_fn)
+        loss_args = tuple(loss_args)
+
+        def update(grad, state, z, loss):
+            return search(grad, state, z, loss, loss_args)
     else:
         update = _cached_update(optimizer, float(learning_rate))
     z = jnp.asarray(z0, dtype=jnp.float64)
-    state = opt.init(z)
+    # Strong types: lbfgs's initial line-search info is weakly typed and its first update's is
+    # not, which traced and compiled the update twice in every run.
+    state = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=jnp.result_type(x)), opt.init(z))
     history: list[dict] = []
     t0, searched = time.perf_counter(), 0
     best = (math.inf, 0)
@@ -198,6 +217,8 @@ def minimise(
                 break
             if k == steps:  # the last entry scores the final update
                 break
+            if k == 0:  # on the gradient's devices, as the update returns them: compiled once
+                z, state = replicate_like((z, state), grad)
             z, state = update(grad, state, z, loss)
             if optimizer == "lbfgs":  # what the step cost beyond its own evaluation
                 searched += int(optax.tree_utils.tree_get(state, "num_linesearch_steps"))

@@ -274,11 +274,13 @@ def tune(
     train = problem.members(problem.seeds)
     held = problem.members(problem.validation_seeds)
     vg, loss = problem.compiled("value_and_grad", mode), problem.compiled("loss")
+    searched, search_args = problem.searched_loss(mode)
     run = minimise(
         lambda z: vg(z, train),
         problem.tunable.z0(),
         held_out=lambda z: loss(z, held),
-        loss_fn=problem.loss_fn(train, mode) if optimizer == "lbfgs" else None,
+        loss_fn=searched if optimizer == "lbfgs" else None,
+        loss_args=(*search_args, train, None),
         steps=steps,
         optimizer=optimizer,
         learning_rate=learning_rate,

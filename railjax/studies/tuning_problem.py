@@ -119,6 +119,13 @@ class TuningProblem:
         """Scalar ``z -> loss`` over ``members``, ``jax.grad`` in ``mode`` (``MemberObjective``)."""
         return self.member_objective.loss_fn(members, self._mode(mode))
 
+    def searched_loss(self, mode: str = "auto") -> tuple[Callable, tuple]:
+        """``(loss, args)``: ``loss(z, *args, members, None)`` is :meth:`loss_fn`'s scalar.
+
+        One function per static key (``MemberObjective.searched_loss``).
+        """
+        return self.member_objective.searched_loss(self._mode(mode))
+
     def compiled(self, kind: str, mode: str = "auto") -> Callable:
         """The compiled ``"loss"`` (``(z, members) -> (loss, aux)``) or ``"value_and_grad"``.
 
