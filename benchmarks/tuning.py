@@ -203,9 +203,8 @@ def main(argv=None):
     ap.add_argument("--creep-law", choices=["polach", "kalker"], default="polach")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
-    # A compilation cache (RAILJAX_CACHE_DIR's, else one of its own): lbfgs's line-search update
-    # compiles anew in every tune call, and its warm-up call below leaves it there for the timed
-    # run.
+    # A compilation cache (RAILJAX_CACHE_DIR's, else one of its own); lbfgs's line-search update
+    # is compiled by the warm-up call below and reused by the timed run in this process.
     cache = os.environ.get("RAILJAX_CACHE_DIR") or tempfile.mkdtemp(prefix="railjax-tuning-")
     railjax.configure(host_devices=os.environ.get("RAILJAX_HOST_DEVICES") or "all",
                       cache_dir=cache)  # fmt: skip
